@@ -1,0 +1,428 @@
+r"""The shooting solver: a jit-compiled diffrax integration of the rod's segments
+inside an optimistix root find on the unknown base curvature $u(0)$.
+
+Design (see also the README):
+
+- The rod ODE is integrated in the state $[x, y, \theta, \cos\theta, \sin\theta, u]$,
+  whose vector field is polynomial (no transcendental functions per stage); the
+  redundant $\cos\theta, \sin\theta$ are exact for the exact flow and carry the same
+  truncation error as the rest of the state.
+- Each segment between tendon terminations is integrated over a normalised arc
+  length $\sigma \in [0, 1]$ with $ds = \ell\,d\sigma$, so that the integration
+  interval is static even when the robot's length is a traced parameter.
+- The ODE solver is a fixed-step, stage-unrolled explicit Runge--Kutta method
+  (`UnrolledRungeKutta`, Tsit5 by default) under `diffrax.DirectAdjoint`, which
+  supports both forward- and reverse-mode autodiff (and their compositions).
+- The root find is optimistix's Newton. Its iterations integrate under the fast,
+  forward-only `diffrax.ForwardMode` (Newton only linearises in u(0)); the root's
+  derivative comes from the implicit function theorem in a custom JVP whose residual
+  is integrated under `DirectAdjoint`, so derivatives never unroll the Newton
+  iterations and both `jax.jacfwd` and `jax.grad` work to any order.
+- Newton starts from the exact moment balance about the base,
+  $EI\,u(0) = \sum_k \tau_k + M + x_L F_y - y_L F_x$, evaluated at the unloaded
+  (piecewise-constant-curvature) tip $(x_L, y_L)$: a first-order-accurate guess in $F$.
+"""
+
+from __future__ import annotations
+
+import functools as ft
+from typing import Any
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.lax as lax
+import jax.numpy as jnp
+import optimistix as optx
+import numpy as np
+from jax.custom_derivatives import SymbolicZero
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
+
+from .._results import RESULTS
+from ._integrator import UnrolledRungeKutta
+from ._robot import PlanarTendonRobot
+
+
+class ShootingSolver(eqx.Module):
+    """Settings of the shooting solver (a strategy object, passed as `solver=`).
+
+    **Arguments:**
+
+    - `ode_solver`: the diffrax solver for each segment (fixed step). Default: the
+        stage-unrolled Tsit5 tableau.
+    - `steps_per_segment`: fixed number of steps per segment. The default, 12, keeps
+        the tip-pose error below 1e-10 m for the paper's robot with |τ| ≤ 20 mN m and
+        |F| ≤ 50 mN (measured against a SciPy DOP853 solution at rtol 1e-13 in
+        `tests/test_shooting.py`).
+    - `root_finder`: the optimistix root finder on u(0). Default
+        `optimistix.Newton(rtol=1e-10, atol=1e-10)`.
+    - `max_newton_steps`: the most Newton iterations before reporting
+        `RESULTS.newton_max_steps_reached`.
+    - `newton_adjoint`: the diffrax adjoint of the integrations inside the Newton
+        iterations. These are never differentiated by the user (the root's derivative
+        comes from the implicit function theorem), only linearised in u(0) by Newton, so
+        the fast forward-only `diffrax.ForwardMode()` is the default.
+    - `ode_adjoint`: the diffrax adjoint of every integration that user-level autodiff
+        sees: the final integration at the root and the residual linearised by the
+        implicit function theorem. `diffrax.DirectAdjoint()` (default) supports
+        `jax.jacfwd`, `jax.grad` and their compositions (e.g. `jax.grad` of a function
+        of J and C).
+    """
+
+    ode_solver: dfx.AbstractSolver = UnrolledRungeKutta()
+    steps_per_segment: int = eqx.field(static=True, default=12)
+    root_finder: optx.AbstractRootFinder = optx.Newton(rtol=1e-10, atol=1e-10)
+    max_newton_steps: int = eqx.field(static=True, default=20)
+    newton_adjoint: dfx.AbstractAdjoint = dfx.ForwardMode()
+    ode_adjoint: dfx.AbstractAdjoint = dfx.DirectAdjoint()
+
+    def __check_init__(self):
+        if self.steps_per_segment < 1:
+            raise ValueError("ShootingSolver: steps_per_segment must be >= 1")
+        if self.max_newton_steps < 1:
+            raise ValueError("ShootingSolver: max_newton_steps must be >= 1")
+
+
+class RodSolution(eqx.Module):
+    """The result of `solve_rod`.
+
+    **Fields:**
+
+    - `tip_pose`: `[x, y, θ]` at s = L (m, m, rad).
+    - `u0`: the base curvature u(0) (1/m) found by the shooting method (use it as a
+        warm start for a nearby solve).
+    - `residual`: the tip boundary-condition residual u(L⁺) − M/EI (1/m).
+    - `result`: a `contforce.RESULTS` member; `RESULTS.successful` when converged.
+    - `num_steps`: the number of Newton iterations taken.
+    - `s`, `curve`: the backbone sampled for plotting, `s` (m) of shape `(K,)` and
+        `curve` of shape `(K, 4)` with columns `[x, y, θ, u]`; None unless
+        `curve_points` was given. Points at a tendon termination appear twice (either
+        side of the curvature jump).
+    """
+
+    tip_pose: Float[Array, "3"]
+    u0: Float[Array, ""]
+    residual: Float[Array, ""]
+    result: RESULTS
+    num_steps: Int[Array, ""]
+    s: Float[Array, " K"] | None = None
+    curve: Float[Array, "K 4"] | None = None
+
+    @property
+    def converged(self) -> Bool[Array, ""]:
+        """True where the solve succeeded."""
+        return self.result == RESULTS.successful
+
+
+# --------------------------------------------------------------------------------------
+# The rod ODE and its integration
+# --------------------------------------------------------------------------------------
+
+
+def _vector_field(sigma, state, args):
+    """d/dσ of `[x, y, θ, cosθ, sinθ, u]` on a segment of length `ell` (σ ∈ [0, 1]).
+
+    The internal force is the tip force n = F (no distributed load); a distributed
+    load would enter here as n(s) = F + ∫_s^L f.
+    """
+    del sigma
+    ell, EI, F = args
+    _, _, _, c, s, u = state
+    fx, fy = F[0], F[1]
+    return (
+        ell * c,
+        ell * s,
+        ell * u,
+        -ell * s * u,
+        ell * c * u,
+        ell * (fx * s - fy * c) / EI,
+    )
+
+
+_TERM = dfx.ODETerm(_vector_field)
+
+
+def _integrate(
+    u0: Array,
+    robot: PlanarTendonRobot,
+    tau: Array,
+    F: Array,
+    moment: Array,
+    solver: ShootingSolver,
+    curve_points: int | None = None,
+    adjoint: dfx.AbstractAdjoint | None = None,
+):
+    """Integrate the rod from the base with base curvature `u0`.
+
+    Returns `(residual, pose, ok, curves)`: the tip residual u(L⁺) − M/EI, the tip pose,
+    whether every segment's integration succeeded, and (if asked) the sampled curve.
+    """
+    EI = robot.EI
+    zero = jnp.zeros_like(u0)
+    state = (zero, zero, zero, jnp.ones_like(u0), zero, u0)
+    n = solver.steps_per_segment
+    if curve_points is None:
+        saveat = dfx.SaveAt(t1=True)
+    else:
+        saveat = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, curve_points))
+    ok = jnp.array(True)
+    s_parts, curve_parts = [], []
+    for start, end, tendon in robot.segments():
+        ell = end - start
+        sol = dfx.diffeqsolve(
+            _TERM,
+            solver.ode_solver,
+            t0=0.0,
+            t1=1.0,
+            dt0=1.0 / n,
+            y0=state,
+            args=(ell, EI, F),
+            stepsize_controller=dfx.ConstantStepSize(),
+            adjoint=solver.ode_adjoint if adjoint is None else adjoint,
+            saveat=saveat,
+            max_steps=n + 1,
+            throw=False,
+        )
+        ok = ok & (sol.result == dfx.RESULTS.successful)
+        if curve_points is not None:
+            s_parts.append(start + sol.ts * ell)
+            curve_parts.append(jnp.stack([sol.ys[0], sol.ys[1], sol.ys[2], sol.ys[5]], axis=-1))
+        state = tuple(y[-1] for y in sol.ys)
+        if tendon is not None:
+            x, y, th, c, s, u = state
+            state = (x, y, th, c, s, u - tau[tendon] / EI)
+    residual = state[5] - moment / EI
+    pose = jnp.stack([state[0], state[1], state[2]])
+    curves = None
+    if curve_points is not None:
+        curves = (jnp.concatenate(s_parts), jnp.concatenate(curve_parts))
+    return residual, pose, ok, curves
+
+
+def unloaded_tip_pose(robot: PlanarTendonRobot, tau: ArrayLike, moment: ArrayLike = 0.0):
+    """The closed-form tip pose for zero tip force: a chain of circular arcs, each
+    segment of constant curvature $(\\sum_{j \\ge k} \\tau_j + M)/EI$ (paper §II, the
+    piecewise constant-curvature model)."""
+    tau = jnp.asarray(tau, dtype=float)
+    EI = robot.EI
+    x = y = theta = jnp.zeros((), dtype=tau.dtype)
+    for start, end, tendon in robot.segments():
+        ell = end - start
+        if tendon is None:
+            bending = jnp.asarray(moment, dtype=tau.dtype)
+        else:
+            bending = jnp.sum(tau[tendon:]) + moment
+        angle = bending / EI * ell
+        half = angle / 2
+        chord = ell * jnp.sinc(half / jnp.pi)  # 2 sin(a/2)/κ, stable as κ → 0
+        x = x + chord * jnp.cos(theta + half)
+        y = y + chord * jnp.sin(theta + half)
+        theta = theta + angle
+    return jnp.stack([x, y, theta])
+
+
+def _initial_guess(robot, tau, F, moment):
+    """EI u(0) = Στ + M + x_L F_y − y_L F_x at the unloaded tip (exact moment balance
+    about the base, linearised in F)."""
+    x_l, y_l, _ = unloaded_tip_pose(robot, tau, moment)
+    return (jnp.sum(tau) + moment + x_l * F[1] - y_l * F[0]) / robot.EI
+
+
+def _newton_residual(u0, args):
+    robot, tau, F, moment, solver = args
+    residual, _, _, _ = _integrate(
+        u0, robot, tau, F, moment, solver, adjoint=solver.newton_adjoint
+    )
+    return residual
+
+
+def _differentiable_residual(u0, params, solver):
+    robot, tau, F, moment = params
+    residual, _, _, _ = _integrate(u0, robot, tau, F, moment, solver)
+    return residual
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _base_curvature(solver: ShootingSolver, params, guess):
+    """The root u*(params) of the shooting residual, with Newton's status.
+
+    Returns `(u*, converged, max_steps_reached, num_steps)`. Differentiated by the
+    implicit function theorem (`_base_curvature_jvp`), never through the iterations.
+    """
+    robot, tau, F, moment = params
+    root = optx.root_find(
+        _newton_residual,
+        solver.root_finder,
+        guess,
+        (robot, tau, F, moment, solver),
+        max_steps=solver.max_newton_steps,
+        throw=False,
+    )
+    converged = root.result == optx.RESULTS.successful
+    max_steps_reached = root.result == optx.RESULTS.nonlinear_max_steps_reached
+    return root.value, converged, max_steps_reached, root.stats["num_steps"]
+
+
+@_base_curvature.defjvp
+def _base_curvature_jvp(solver, primals, tangents):
+    r"""Implicit function theorem: $R(u^*(p), p) = 0 \Rightarrow
+    \dot u^* = -R_u^{-1} R_p \dot p$, with $R$ integrated under `solver.ode_adjoint`
+    so that this rule is itself differentiable in both modes (higher derivatives)."""
+    params, guess = primals
+    params_dot, _ = tangents
+    out = _base_curvature(solver, params, guess)
+    u_star = out[0]
+    _, linear = jax.linearize(
+        lambda u, p: _differentiable_residual(u, p, solver), u_star, params
+    )
+    zero_params = jax.tree_util.tree_map(jnp.zeros_like, params)
+    r_u = linear(jnp.ones_like(u_star), zero_params)
+    r_p_dot = linear(jnp.zeros_like(u_star), _instantiate(params_dot, params))
+    u_dot = -r_p_dot / r_u
+    float0 = lambda x: np.zeros(jnp.shape(x), dtype=jax.dtypes.float0)  # noqa: E731
+    return out, (u_dot, float0(out[1]), float0(out[2]), float0(out[3]))
+
+
+def _instantiate(tangent, primal):
+    """Replace symbolic-zero tangents with explicit zeros of the primal's shape."""
+    return jax.tree_util.tree_map(
+        lambda t, p: jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t,
+        tangent,
+        primal,
+        is_leaf=lambda t: isinstance(t, SymbolicZero),
+    )
+
+
+def _check_inputs(robot: PlanarTendonRobot, tau, F, moment):
+    tau = jnp.asarray(tau)
+    F = jnp.asarray(F)
+    moment = jnp.asarray(moment)
+    if tau.shape != (robot.num_tendons,):
+        raise ValueError(
+            f"tau must have shape ({robot.num_tendons},) (one tendon moment per tendon, N m), "
+            f"got shape {tau.shape}; use jax.vmap for batches"
+        )
+    if F.shape != (2,):
+        raise ValueError(
+            f"F must have shape (2,) ([Fx, Fy] in N), got shape {F.shape}; use jax.vmap for batches"
+        )
+    if moment.shape != ():
+        raise ValueError(f"moment must be a scalar (N m), got shape {moment.shape}")
+    dtype = jnp.result_type(float)
+    return tau.astype(dtype), F.astype(dtype), moment.astype(dtype)
+
+
+@eqx.filter_jit
+def solve_rod(
+    robot: PlanarTendonRobot,
+    tau: ArrayLike,
+    F: ArrayLike,
+    *,
+    moment: ArrayLike = 0.0,
+    u0: ArrayLike | None = None,
+    solver: ShootingSolver = ShootingSolver(),
+    throw: bool = False,
+    curve_points: int | None = None,
+) -> RodSolution:
+    """Solve the rod's boundary-value problem by shooting on u(0).
+
+    **Arguments:**
+
+    - `robot`: a `PlanarTendonRobot`.
+    - `tau`: tendon moments `(n,)` (N m).
+    - `F`: tip force `[Fx, Fy]` (N), in the base frame.
+    - `moment`: tip moment M (N m), default 0.
+    - `u0`: a warm start for the base curvature (1/m); default: the linearised guess.
+    - `solver`: a `ShootingSolver`.
+    - `throw`: if True, raise a runtime error (also inside jit) when the solve fails.
+        With the default False nothing raises; read `result`.
+    - `curve_points`: if given, also sample the backbone at this many points per segment.
+
+    **Returns:** a `RodSolution`. Its `tip_pose` is NaN whenever `result` is not
+    `RESULTS.successful`, so a failed solve can never pass for a valid pose.
+    """
+    tau, F, moment = _check_inputs(robot, tau, F, moment)
+    if u0 is None:
+        guess = lax.stop_gradient(_initial_guess(robot, tau, F, moment))
+    else:
+        guess = jnp.asarray(u0, dtype=tau.dtype)
+        if guess.shape != ():
+            raise ValueError(f"u0 must be a scalar (1/m), got shape {guess.shape}")
+    u0_star, newton_ok, newton_max_steps, num_steps = _base_curvature(
+        solver, (robot, tau, F, moment), guess
+    )
+    residual, pose, ok, curves = _integrate(
+        u0_star, robot, tau, F, moment, solver, curve_points
+    )
+    finite = jnp.all(jnp.isfinite(pose)) & jnp.isfinite(u0_star) & jnp.isfinite(residual)
+    result = RESULTS.where(
+        newton_ok,
+        RESULTS.successful,
+        RESULTS.where(
+            newton_max_steps,
+            RESULTS.newton_max_steps_reached,
+            RESULTS.newton_failed,
+        ),
+    )
+    result = RESULTS.where(ok, result, RESULTS.integration_failed)
+    result = RESULTS.where(finite, result, RESULTS.nonfinite)
+    failed = result != RESULTS.successful
+    pose = jnp.where(failed, jnp.nan, pose)
+    if throw:
+        pose = result.error_if(pose, failed)
+    s, curve = (None, None) if curves is None else curves
+    return RodSolution(
+        tip_pose=pose,
+        u0=u0_star,
+        residual=residual,
+        result=result,
+        num_steps=num_steps,
+        s=s,
+        curve=curve,
+    )
+
+
+def tip_pose(
+    robot: PlanarTendonRobot, tau: ArrayLike, F: ArrayLike, *, throw: bool = True, **kwargs: Any
+) -> Float[Array, "3"]:
+    """The tip pose `p = g(τ, F) = [x, y, θ]` (m, m, rad); jit/vmap/grad compatible.
+
+    By default (`throw=True`) a solve that does not converge raises a runtime error
+    naming the reason, also inside `jax.jit`. With `throw=False` it returns NaN instead
+    (never a wrong number); use `solve_rod` to get the status. Other keyword arguments
+    (`moment`, `u0`, `solver`) are those of `solve_rod`.
+    """
+    return solve_rod(robot, tau, F, throw=throw, **kwargs).tip_pose
+
+
+@eqx.filter_jit
+def tip_pose_and_jacobians(
+    robot: PlanarTendonRobot,
+    tau: ArrayLike,
+    F: ArrayLike,
+    *,
+    throw: bool = False,
+    **kwargs: Any,
+) -> tuple[Float[Array, "3"], Float[Array, "3 n"], Float[Array, "3 2"], RodSolution]:
+    """`(p, J, C, solution)`: the tip pose, `J = ∂p/∂τ` (3×n), `C = ∂p/∂F` (3×2) and the
+    `RodSolution` (status, u0), from one forward-mode pass (`jax.jacfwd` through the
+    solver, with the implicit function theorem at the root). Never raises unless
+    `throw=True`; on failure every output is NaN and `solution.result` says why."""
+    tau, F, _ = _check_inputs(robot, tau, F, kwargs.get("moment", 0.0))
+
+    def pose(tau_, F_):
+        sol = solve_rod(robot, tau_, F_, throw=throw, **kwargs)
+        return sol.tip_pose, sol
+
+    (J, C), sol = jax.jacfwd(pose, argnums=(0, 1), has_aux=True)(tau, F)
+    return sol.tip_pose, J, C, sol
+
+
+def jacobians(
+    robot: PlanarTendonRobot, tau: ArrayLike, F: ArrayLike, *, throw: bool = True, **kwargs: Any
+) -> tuple[Float[Array, "3 n"], Float[Array, "3 2"]]:
+    """`J = ∂p/∂τ` (3×n, m or rad per N m) and `C = ∂p/∂F` (3×2, m or rad per N), by
+    `jax.jacfwd` through the shooting solver (never finite differences). Raises on a
+    failed solve unless `throw=False` (then NaN)."""
+    _, J, C, _ = tip_pose_and_jacobians(robot, tau, F, throw=throw, **kwargs)
+    return J, C
