@@ -18,4 +18,29 @@ from .mechanics import (
     unloaded_tip_pose as unloaded_tip_pose,
 )
 
+from .analysis import (
+    ellipse as ellipse,
+    pose_from_actuation_uncertainty as pose_from_actuation_uncertainty,
+    pose_from_force_uncertainty as pose_from_force_uncertainty,
+)
+from .estimation import (
+    AbstractForceFilter as AbstractForceFilter,
+    FilterStep as FilterStep,
+    PaperEKF as PaperEKF,
+    RecursiveEKF as RecursiveEKF,
+    paper_ekf_step as paper_ekf_step,
+    paper_ekf_update as paper_ekf_update,
+    run_filter as run_filter,
+)
+from .simulation import (
+    MonteCarloResult as MonteCarloResult,
+    Scenario as Scenario,
+    monte_carlo as monte_carlo,
+    paper_test1 as paper_test1,
+    paper_test2 as paper_test2,
+    scenario_from_spec as scenario_from_spec,
+    simulate_measurements as simulate_measurements,
+    true_measurements as true_measurements,
+)
+
 __version__ = "0.1.0"

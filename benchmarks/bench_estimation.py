@@ -1,0 +1,53 @@
+"""Monte Carlo throughput (trial-steps per second) and single-step EKF latency.
+
+Run:  python benchmarks/bench_estimation.py [--trials 1024]
+"""
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import contforce as cf
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=1024)
+    args = parser.parse_args()
+    robot = cf.PlanarTendonRobot()
+    Q = jnp.diag(jnp.array([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6]))
+    Sigma_F = jnp.eye(2) * 1e-4
+    scenario = cf.paper_test1()
+    filters = {
+        "paper EKF": cf.PaperEKF(Q, Sigma_F),
+        "recursive EKF": cf.RecursiveEKF(Q, jnp.eye(2) * (0.5e-3) ** 2, jnp.eye(2) * (1e-3) ** 2),
+    }
+    print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}, scenario test1 "
+          f"(T = {scenario.num_steps}), {args.trials} trials, batch 1024")
+    print("| filter | trial-steps per second |")
+    print("|---|---|")
+    for name, filt in filters.items():
+        kw = dict(num_trials=args.trials, seed=0, batch_size=1024)
+        cf.monte_carlo(robot, scenario, filt, Q, **kw)  # compile
+        t = time.perf_counter()
+        cf.monte_carlo(robot, scenario, filt, Q, **kw)
+        dt = time.perf_counter() - t
+        print(f"| {name} | {args.trials * scenario.num_steps / dt:,.0f} |")
+
+    z = jnp.concatenate([robot.tip_pose(jnp.array([12e-3, 6e-3]), jnp.array([0.03, 0.03])),
+                         jnp.array([12e-3, 6e-3])])
+    step = jax.jit(lambda z, F: cf.paper_ekf_step(robot, z, F, Q, Sigma_F)[:2])
+    jax.block_until_ready(step(z, jnp.zeros(2)))
+    times = []
+    for _ in range(200):
+        t = time.perf_counter()
+        jax.block_until_ready(step(z, jnp.zeros(2)))
+        times.append(time.perf_counter() - t)
+    print(f"\nsingle paper-EKF step (jitted): median {np.median(times) * 1e6:.0f} us")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,14 @@
+"""Scenarios, measurement simulation and Monte Carlo."""
+
+from ._montecarlo import (
+    MonteCarloResult as MonteCarloResult,
+    monte_carlo as monte_carlo,
+    summarize as summarize,
+)
+from ._measurements import simulate_measurements as simulate_measurements, true_measurements as true_measurements
+from ._scenarios import (
+    Scenario as Scenario,
+    paper_test1 as paper_test1,
+    paper_test2 as paper_test2,
+    scenario_from_spec as scenario_from_spec,
+)

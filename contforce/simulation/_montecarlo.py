@@ -1,0 +1,134 @@
+r"""Vmapped Monte Carlo of a force filter over a scenario.
+
+Trial i's noise is drawn from `jax.random.fold_in(jax.random.PRNGKey(seed), i)`, so it
+depends only on (seed, i), never on the batch size. Trials are `jax.vmap`-ed, time is
+a `lax.scan`; the batches are a Python loop, so memory stays bounded.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.stats import chi2
+
+from .._linalg import check_covariance
+from ..estimation import AbstractForceFilter, run_filter
+from ..mechanics import PlanarTendonRobot
+from ._measurements import simulate_measurements, true_measurements
+from ._scenarios import Scenario
+
+CHI2_2_1SIGMA = float(chi2.ppf(0.682689492, 2))
+CHI2_2_3SIGMA = float(chi2.ppf(0.997300204, 2))
+
+
+class MonteCarloResult(eqx.Module):
+    """Per-trial, per-step results (NumPy arrays, SI units) and summary metrics.
+
+    - `F_est` (N, T, 2), `F_cov` (N, T, 2, 2), `F_true` (T, 2), `error` (N, T, 2),
+      `ok` (N, T) whether each step's solve succeeded.
+    - `metrics`: a dict of summary numbers (see `summarize`).
+    """
+
+    F_est: np.ndarray
+    F_cov: np.ndarray
+    F_true: np.ndarray
+    error: np.ndarray
+    ok: np.ndarray
+    metrics: dict
+
+
+@eqx.filter_jit
+def _run_trials(filt, robot, z_true, Q_sensor, num_average, seed, indices):
+    base = jax.random.PRNGKey(seed)
+
+    def one(i):
+        key = jax.random.fold_in(base, i)
+        zs = simulate_measurements(key, z_true, Q_sensor, num_average)
+        return run_filter(filt, robot, zs)
+
+    return jax.vmap(one)(indices)
+
+
+def monte_carlo(
+    robot: PlanarTendonRobot,
+    scenario: Scenario,
+    filt: AbstractForceFilter,
+    Q_sensor,
+    *,
+    num_trials: int,
+    seed: int = 0,
+    num_average: int = 1,
+    batch_size: int = 256,
+    converge_threshold: float = 5e-3,
+) -> MonteCarloResult:
+    """Run `num_trials` trials of `filt` on noisy measurements of `scenario`.
+
+    **Arguments:** `Q_sensor` the covariance of one raw measurement; each step's
+    measurement is the mean of `num_average` raw ones (tell the filter
+    `Q_sensor/num_average`); `seed`; `batch_size` trials per compiled call (results do
+    not depend on it); `converge_threshold` (N) for the time-to-converge metric.
+    """
+    if num_trials < 1 or batch_size < 1 or num_average < 1:
+        raise ValueError("num_trials, batch_size and num_average must be positive integers")
+    check_covariance("Q_sensor", Q_sensor, 3 + robot.num_tendons)
+    z_true, ok_true = true_measurements(robot, scenario)
+    if not bool(jnp.all(ok_true)):
+        bad = int(np.argmin(np.asarray(ok_true)))
+        raise ValueError(f"scenario {scenario.name!r}: the model does not solve at step {bad}")
+    Q_sensor = jnp.asarray(Q_sensor, dtype=float)
+    parts = []
+    for start in range(0, num_trials, batch_size):
+        idx = jnp.arange(start, min(start + batch_size, num_trials))
+        parts.append(jax.device_get(_run_trials(filt, robot, z_true, Q_sensor, num_average, seed, idx)))
+    F_est = np.concatenate([p.F_mean for p in parts])
+    F_cov = np.concatenate([p.F_cov for p in parts])
+    ok = np.concatenate([p.ok for p in parts])
+    F_true = np.asarray(scenario.F)
+    error = F_est - F_true[None]
+    return MonteCarloResult(F_est, F_cov, F_true, error, ok, summarize(error, F_cov, ok, converge_threshold))
+
+
+def summarize(error, F_cov, ok, converge_threshold=5e-3) -> dict:
+    """Metrics over trials (failed steps masked out and counted):
+
+    - `rmse` (T,) force RMSE per step (N) and `final_rmse` at t = T−1;
+    - `nees` (T,) mean normalised estimation error squared eᵀP⁻¹e, and
+      `nees_bounds` the two-sided 95% χ² bounds of a mean of N trials (2 dof);
+    - `coverage_1sigma`, `coverage_3sigma` (T,): the fraction of trials whose true
+      force lies inside the reported 1σ / 3σ ellipse;
+    - `time_to_converge`: per-trial first step after which |e| stays below the
+      threshold (−1 if never); `median_time_to_converge`;
+    - `solver_failures`: the number of failed steps.
+    """
+    N, T, _ = error.shape
+    valid = ok
+    sq = np.sum(error**2, axis=-1)
+    count = np.maximum(valid.sum(axis=0), 1)
+    rmse = np.sqrt(np.where(valid, sq, 0.0).sum(axis=0) / count)
+    safe_cov = np.where(valid[..., None, None], F_cov, np.eye(2))
+    m2 = np.einsum("ntI,ntIJ,ntJ->nt", error, np.linalg.inv(safe_cov), error)
+    nees = np.where(valid, m2, 0.0).sum(axis=0) / count
+    cov1 = np.where(valid, m2 <= CHI2_2_1SIGMA, False).sum(axis=0) / count
+    cov3 = np.where(valid, m2 <= CHI2_2_3SIGMA, False).sum(axis=0) / count
+    small = np.sqrt(sq) < converge_threshold
+    # first t such that small[t:] all true
+    tail_ok = np.flip(np.cumprod(np.flip(small, axis=1), axis=1), axis=1).astype(bool)
+    ttc = np.where(tail_ok.any(axis=1), np.argmax(tail_ok, axis=1), -1)
+    converged = ttc[ttc >= 0]
+    lo, hi = chi2.ppf([0.025, 0.975], 2 * N) / N
+    return dict(
+        rmse=rmse,
+        final_rmse=float(rmse[-1]),
+        nees=nees,
+        final_nees=float(nees[-1]),
+        nees_bounds=(float(lo), float(hi)),
+        coverage_1sigma=cov1,
+        coverage_3sigma=cov3,
+        final_coverage_3sigma=float(cov3[-1]),
+        time_to_converge=ttc,
+        median_time_to_converge=float(np.median(converged)) if converged.size else float("nan"),
+        fraction_converged=float(converged.size / N),
+        solver_failures=int((~valid).sum()),
+    )

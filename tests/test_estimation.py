@@ -1,0 +1,173 @@
+"""Uncertainty propagation, the paper's EKF, scenarios and the Monte Carlo."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import contforce as cf
+
+ROBOT = cf.PlanarTendonRobot()
+TAU = np.array([12e-3, 6e-3])
+Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
+SIGMA_F = np.eye(2) * 1e-4
+
+
+def _fd_jacobians(tau, F, h=1e-7):
+    def g(x):
+        return np.asarray(ROBOT.tip_pose(jnp.asarray(x[:2]), jnp.asarray(x[2:])))
+
+    x = np.concatenate([tau, F])
+    cols = []
+    for i in range(4):
+        e = np.zeros(4)
+        e[i] = h
+        cols.append((g(x + e) - g(x - e)) / (2 * h))
+    D = np.stack(cols, axis=1)
+    return D[:, :2], D[:, 2:]
+
+
+def _numpy_paper_ekf(z, F_prev, Q, Sigma_F):
+    """Eqs. 19–20 written out with NumPy, J and C from finite differences."""
+    z_tau = z[3:]
+    J, C = _fd_jacobians(z_tau, F_prev)
+    mu_bar = np.concatenate([np.asarray(ROBOT.tip_pose(jnp.asarray(z_tau), jnp.asarray(F_prev))), z_tau, F_prev])
+    Sigma_i = np.zeros((7, 7))
+    Sigma_i[:5, :5] = Q
+    Sigma_i[5:, 5:] = Sigma_F
+    G = np.zeros((7, 7))
+    G[:3, 3:5] = J
+    G[:3, 5:] = C
+    G[3:, 3:] = np.eye(4)
+    Sigma_bar = G @ Sigma_i @ G.T
+    H = np.hstack([np.eye(5), np.zeros((5, 2))])
+    K = Sigma_bar @ H.T @ np.linalg.inv(H @ Sigma_bar @ H.T + Q)
+    mu = mu_bar + K @ (z - H @ mu_bar)
+    Sigma = (np.eye(7) - K @ H) @ Sigma_bar
+    return mu, Sigma
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_paper_ekf_update_matches_numpy_equations(seed):
+    rng = np.random.default_rng(seed)
+    F_true = rng.uniform(-40e-3, 40e-3, 2)
+    F_prev = rng.uniform(-20e-3, 20e-3, 2)
+    z = np.concatenate([np.asarray(ROBOT.tip_pose(jnp.asarray(TAU), jnp.asarray(F_true))), TAU])
+    z = z + rng.multivariate_normal(np.zeros(5), Q)
+    mean, cov = cf.paper_ekf_update(ROBOT, z, F_prev, Q, SIGMA_F)
+    mu_ref, Sigma_ref = _numpy_paper_ekf(z, F_prev, Q, SIGMA_F)
+    np.testing.assert_allclose(np.asarray(mean), mu_ref, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(cov), Sigma_ref, rtol=1e-5, atol=1e-12)
+
+
+def test_paper_ekf_update_rejects_bad_input():
+    z = np.zeros(5)
+    with pytest.raises(ValueError, match="Q must be positive definite"):
+        cf.paper_ekf_update(ROBOT, z, np.zeros(2), -Q, SIGMA_F)
+    with pytest.raises(ValueError, match="Sigma_F must be a 2x2"):
+        cf.paper_ekf_update(ROBOT, z, np.zeros(2), Q, np.eye(3))
+    with pytest.raises(ValueError, match="z must have shape"):
+        cf.paper_ekf_update(ROBOT, np.zeros(4), np.zeros(2), Q, SIGMA_F)
+    with pytest.raises(ValueError, match="Sigma_F must be symmetric"):
+        cf.paper_ekf_update(ROBOT, z, np.zeros(2), Q, np.array([[1e-4, 1e-5], [0.0, 1e-4]]))
+
+
+def test_pose_uncertainty_propagation_eqs_12_and_14():
+    Sigma_tau = np.eye(2) * 1e-6
+    mu, cov = cf.pose_from_actuation_uncertainty(ROBOT, TAU, Sigma_tau)
+    J, C = _fd_jacobians(TAU, np.zeros(2))
+    np.testing.assert_allclose(np.asarray(cov), J @ Sigma_tau @ J.T, rtol=1e-5, atol=1e-14)
+    _, cov_F = cf.pose_from_force_uncertainty(ROBOT, TAU, np.zeros(2), SIGMA_F)
+    np.testing.assert_allclose(np.asarray(cov_F), C @ SIGMA_F @ C.T, rtol=1e-5, atol=1e-14)
+    # the linearisation is good over the region: sample mean/covariance of g agree
+    rng = np.random.default_rng(0)
+    taus = TAU + rng.multivariate_normal(np.zeros(2), Sigma_tau, 4000)
+    P = np.asarray(jax.vmap(lambda t: ROBOT.tip_pose(t, jnp.zeros(2)))(jnp.asarray(taus)))
+    np.testing.assert_allclose(np.cov(P[:, :2].T), np.asarray(cov)[:2, :2], rtol=0.08)
+
+
+def test_ellipse_geometry():
+    angle = 0.4
+    R = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    cov = R @ np.diag([9.0, 1.0]) @ R.T
+    axes, theta, line = cf.ellipse(cov, k=3.0, center=[1.0, 2.0], num_points=64)
+    np.testing.assert_allclose(np.asarray(axes), [9.0, 3.0], rtol=1e-12)
+    np.testing.assert_allclose(float(theta), angle, atol=1e-12)
+    # every polyline point has Mahalanobis distance k from the centre
+    d = np.asarray(line) - [1.0, 2.0]
+    m = np.einsum("ni,ij,nj->n", d, np.linalg.inv(cov), d)
+    np.testing.assert_allclose(np.sqrt(m), 3.0, rtol=1e-10)
+
+
+def test_paper_scenarios_follow_spec():
+    s1 = cf.paper_test1()
+    assert s1.tau.shape == (100, 2) and s1.F.shape == (100, 2)
+    np.testing.assert_allclose(np.asarray(s1.tau[0]), TAU)
+    np.testing.assert_allclose(np.asarray(s1.tau[-1]), -TAU)
+    np.testing.assert_allclose(np.asarray(s1.tau[33]), (1 - 66 / 99) * TAU)
+    assert np.all(np.asarray(s1.F[:10]) == 0) and np.allclose(np.asarray(s1.F[10:]), 30e-3)
+    s2 = cf.paper_test2()
+    np.testing.assert_allclose(np.asarray(s2.F[0]), [2e-3, 2e-3])
+    np.testing.assert_allclose(np.asarray(s2.F[48]), [98e-3, 98e-3])
+    np.testing.assert_allclose(np.asarray(s2.F[49:]), 100e-3)
+    spec = {
+        "name": "test1",
+        "steps": 100,
+        "tau": [{"kind": "ramp", "from": [12, 6], "to": [-12, -6]}],
+        "force": [{"kind": "step", "at": 10, "value": [30, 30]}],
+    }
+    s = cf.scenario_from_spec(spec)
+    np.testing.assert_allclose(np.asarray(s.tau), np.asarray(s1.tau), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(s.F), np.asarray(s1.F))
+    with pytest.raises(ValueError, match=r"scenario.force\[0\].kind"):
+        cf.scenario_from_spec({"steps": 5, "force": [{"kind": "jump"}]})
+    with pytest.raises(ValueError, match="unknown key"):
+        cf.scenario_from_spec({"steps": 5, "forces": []})
+
+
+def _short_scenario():
+    return cf.scenario_from_spec(
+        {"steps": 12, "tau": [{"kind": "hold", "value": [12, 6]}],
+         "force": [{"kind": "step", "at": 2, "value": [20, 10]}]}
+    )
+
+
+def test_monte_carlo_is_reproducible_across_batch_sizes():
+    filt = cf.PaperEKF(Q, SIGMA_F)
+    runs = [
+        cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=64, seed=3, batch_size=b)
+        for b in (1, 7, 64)
+    ]
+    # Trial i's noise depends only on (seed, i). The numbers agree to rounding: XLA's
+    # CPU code for different batch widths may round the last bit differently.
+    for other in runs[1:]:
+        np.testing.assert_allclose(other.F_est, runs[0].F_est, rtol=1e-10, atol=1e-15)
+        np.testing.assert_allclose(other.F_cov, runs[0].F_cov, rtol=1e-10, atol=1e-18)
+    different = cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=64, seed=4)
+    assert np.max(np.abs(different.F_est - runs[0].F_est)) > 1e-4
+
+
+def test_failed_solves_are_masked_and_counted():
+    filt = cf.RecursiveEKF(Q, np.eye(2) * 1e-7, np.eye(2) * 1e-6)
+    zs = jnp.asarray(np.tile(np.concatenate([np.asarray(ROBOT.tip_pose(jnp.asarray(TAU), jnp.zeros(2))), TAU]), (6, 1)))
+    zs = zs.at[3, 0].set(jnp.nan)
+    steps = cf.run_filter(filt, ROBOT, zs)
+    ok = np.asarray(steps.ok)
+    assert ok.tolist() == [True, True, True, False, True, True]
+    assert np.all(np.isfinite(np.asarray(steps.F_mean)))
+    np.testing.assert_array_equal(np.asarray(steps.F_mean[3]), np.asarray(steps.F_mean[2]))
+    metrics = cf.simulation.summarize(
+        np.asarray(steps.F_mean)[None], np.asarray(steps.F_cov)[None], ok[None]
+    )
+    assert metrics["solver_failures"] == 1 and np.isfinite(metrics["final_rmse"])
+
+
+def test_paper_test2_needs_the_better_sensor():
+    """Paper §IV: test 2 (force along the stiff direction) converges poorly with Q and
+    converges with the 100-average sensor and Q/100."""
+    s2 = cf.paper_test2()
+    poor = cf.monte_carlo(ROBOT, s2, cf.PaperEKF(Q, SIGMA_F), Q, num_trials=48, seed=0)
+    good = cf.monte_carlo(ROBOT, s2, cf.PaperEKF(Q / 100, SIGMA_F), Q, num_trials=48, seed=0, num_average=100)
+    assert good.metrics["final_rmse"] * 4 < poor.metrics["final_rmse"]
+    assert good.metrics["final_rmse"] < 15e-3
+    assert poor.metrics["solver_failures"] == 0 and good.metrics["solver_failures"] == 0
