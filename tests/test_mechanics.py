@@ -156,15 +156,18 @@ def test_no_recompilation_across_calls(monkeypatch):
         return original(*args, **kwargs)
 
     monkeypatch.setattr(shooting, "_integrate", counting)
-    # A fresh function object so that nothing is cached from other tests.
-    f = jax.jit(lambda r, t, F: cf.solve_rod(r, t, F).tip_pose)
-    f(ROBOT, TAU_PAPER, jnp.zeros(2)).block_until_ready()
+    # A solver configuration that no other test compiles, so the first call traces.
+    solver = cf.ShootingSolver(steps_per_segment=11)
+    ROBOT.tip_pose(TAU_PAPER, jnp.zeros(2), solver=solver).block_until_ready()
     first = len(traces)
     assert first > 0
-    f(ROBOT, TAU_PAPER * 0.5, jnp.array([0.01, 0.02])).block_until_ready()
+    ROBOT.tip_pose(TAU_PAPER * 0.5, jnp.array([0.01, 0.02]), solver=solver).block_until_ready()
     other_robot = cf.PlanarTendonRobot(length=0.2, diameter=1e-3)
-    f(other_robot, TAU_PAPER, jnp.array([-0.01, 0.0])).block_until_ready()
+    other_robot.tip_pose(TAU_PAPER, jnp.array([-0.01, 0.0]), solver=solver).block_until_ready()
     assert len(traces) == first
+    # a different static configuration does trace again (the counter can fail)
+    ROBOT.tip_pose(TAU_PAPER, jnp.zeros(2), solver=cf.ShootingSolver(steps_per_segment=13))
+    assert len(traces) > first
 
 
 def test_warm_start_gives_the_same_root_in_fewer_steps():
