@@ -21,9 +21,14 @@ def main():
     Q = jnp.diag(jnp.array([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6]))
     Sigma_F = jnp.eye(2) * 1e-4
     scenario = cf.paper_test1()
+    W_tau, W_F = jnp.eye(2) * (0.5e-3) ** 2, jnp.eye(2) * (2e-3) ** 2
     filters = {
         "paper EKF": cf.PaperEKF(Q, Sigma_F),
-        "recursive EKF": cf.RecursiveEKF(Q, jnp.eye(2) * (0.5e-3) ** 2, jnp.eye(2) * (1e-3) ** 2),
+        "paper EKF, reverse-mode-capable solver": cf.PaperEKF(Q, Sigma_F, solver=cf.ShootingSolver()),
+        "recursive EKF": cf.RecursiveEKF(Q, W_tau, W_F),
+        "iterated EKF (3 iterations)": cf.IteratedEKF(Q, W_tau, W_F),
+        "UKF": cf.UnscentedKF(Q, W_tau, W_F),
+        "sliding-window MAP (K = 50)": cf.SlidingWindowMAP(Q, window=50),
     }
     print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}, scenario test1 "
           f"(T = {scenario.num_steps}), {args.trials} trials, batch 1024")
@@ -31,22 +36,25 @@ def main():
     print("|---|---|")
     for name, filt in filters.items():
         kw = dict(num_trials=args.trials, seed=0, batch_size=1024)
+        n = args.trials if "window" not in name else min(args.trials, 256)
+        kw["num_trials"] = n
         cf.monte_carlo(robot, scenario, filt, Q, **kw)  # compile
         t = time.perf_counter()
         cf.monte_carlo(robot, scenario, filt, Q, **kw)
         dt = time.perf_counter() - t
-        print(f"| {name} | {args.trials * scenario.num_steps / dt:,.0f} |")
+        print(f"| {name} | {n * scenario.num_steps / dt:,.0f} |", flush=True)
 
     z = jnp.concatenate([robot.tip_pose(jnp.array([12e-3, 6e-3]), jnp.array([0.03, 0.03])),
                          jnp.array([12e-3, 6e-3])])
-    step = jax.jit(lambda z, F: cf.paper_ekf_step(robot, z, F, Q, Sigma_F)[:2])
+    solver = cf.estimation.FORWARD_ONLY_SOLVER
+    step = jax.jit(lambda z, F: cf.paper_ekf_step(robot, z, F, Q, Sigma_F, solver=solver)[:2])
     jax.block_until_ready(step(z, jnp.zeros(2)))
     times = []
     for _ in range(200):
         t = time.perf_counter()
         jax.block_until_ready(step(z, jnp.zeros(2)))
         times.append(time.perf_counter() - t)
-    print(f"\nsingle paper-EKF step (jitted): median {np.median(times) * 1e6:.0f} us")
+    print(f"\nsingle paper-EKF step (jitted, forward-only solver): median {np.median(times) * 1e6:.0f} us")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ ill-conditioned); set ``CONTFORCE_ENABLE_X64=0`` before import to opt out.
 from . import _precision as _precision  # noqa: F401  (enables x64 first)
 from ._results import RESULTS as RESULTS
 from .mechanics import (
+    LinearForceModel as LinearForceModel,
     PlanarTendonRobot as PlanarTendonRobot,
     RodSolution as RodSolution,
     ShootingSolver as ShootingSolver,
@@ -20,14 +21,21 @@ from .mechanics import (
 
 from .analysis import (
     ellipse as ellipse,
+    force_crlb as force_crlb,
+    force_information as force_information,
+    scenario_force_crlb as scenario_force_crlb,
+    trajectory_force_crlb as trajectory_force_crlb,
     pose_from_actuation_uncertainty as pose_from_actuation_uncertainty,
     pose_from_force_uncertainty as pose_from_force_uncertainty,
 )
 from .estimation import (
     AbstractForceFilter as AbstractForceFilter,
     FilterStep as FilterStep,
+    IteratedEKF as IteratedEKF,
     PaperEKF as PaperEKF,
     RecursiveEKF as RecursiveEKF,
+    SlidingWindowMAP as SlidingWindowMAP,
+    UnscentedKF as UnscentedKF,
     paper_ekf_step as paper_ekf_step,
     paper_ekf_update as paper_ekf_update,
     run_filter as run_filter,

@@ -171,3 +171,22 @@ def test_paper_test2_needs_the_better_sensor():
     assert good.metrics["final_rmse"] * 4 < poor.metrics["final_rmse"]
     assert good.metrics["final_rmse"] < 15e-3
     assert poor.metrics["solver_failures"] == 0 and good.metrics["solver_failures"] == 0
+
+
+def test_paper_test1_error_falls_and_the_better_sensor_gives_smaller_flatter_ellipses():
+    """Paper §IV, test 1: the force error falls over the run; with the 10-average
+    sensor and Q/10 the reported force ellipses are smaller and flatter."""
+    s1 = cf.paper_test1()
+    base = cf.monte_carlo(ROBOT, s1, cf.PaperEKF(Q, SIGMA_F), Q, num_trials=48, seed=0)
+    better = cf.monte_carlo(ROBOT, s1, cf.PaperEKF(Q / 10, SIGMA_F), Q, num_trials=48, seed=0, num_average=10)
+    rmse = base.metrics["rmse"]
+    assert rmse[-10:].mean() < 0.5 * rmse[10:15].mean()  # the jump is forgotten
+
+    def axes(res):
+        ev = np.linalg.eigvalsh(res.F_cov[:, 20:].reshape(-1, 2, 2))
+        return np.sqrt(ev).mean(axis=0)  # (minor, major), mean over trials and steps
+
+    minor_q, major_q = axes(base)
+    minor_b, major_b = axes(better)
+    assert major_b * minor_b < 0.5 * major_q * minor_q  # smaller (area)
+    assert major_b / minor_b > 1.5 * major_q / minor_q  # flatter

@@ -1,10 +1,15 @@
-"""Estimation: the paper's EKF and principled force filters."""
+"""Estimation: the paper's EKF and principled force filters behind one interface."""
 
 from ._filters import (
+    FORWARD_ONLY_SOLVER as FORWARD_ONLY_SOLVER,
     AbstractForceFilter as AbstractForceFilter,
     FilterStep as FilterStep,
+    GaussianState as GaussianState,
+    IteratedEKF as IteratedEKF,
     PaperEKF as PaperEKF,
     RecursiveEKF as RecursiveEKF,
+    SlidingWindowMAP as SlidingWindowMAP,
+    UnscentedKF as UnscentedKF,
     run_filter as run_filter,
 )
 from ._paper_ekf import paper_ekf_step as paper_ekf_step, paper_ekf_update as paper_ekf_update

@@ -1,5 +1,19 @@
-r"""Force filters behind one small interface: `init(robot, z0) -> state`,
-`step(robot, state, z) -> (state, FilterStep)`, and `run_filter` over a sequence."""
+r"""Force filters behind one small interface.
+
+A filter is an `eqx.Module` with `init(model, z0) -> state` and
+`step(model, state, z) -> (state, FilterStep)`; `run_filter` scans it over a
+measurement sequence. `model` is anything with `num_tendons`, `linearize(tau, F,
+solver=) -> (p, J, C, ok)` and `predict(tau, F, solver=) -> (p, ok)`: a
+`PlanarTendonRobot`, or a `LinearForceModel`.
+
+Measurements are $z = [p; \tau] + v$, $v \sim N(0, Q)$, with $Q$ the covariance the
+filter is told (Q/N for an N-average sensor).
+
+Every filter takes `solver=`, the `ShootingSolver` of its model solves. The default,
+`FORWARD_ONLY_SOLVER`, supports forward-mode derivatives only (all a filter needs for
+J and C); pass `solver=cf.ShootingSolver()` to differentiate through a filter with
+`jax.grad`.
+"""
 
 from __future__ import annotations
 
@@ -12,13 +26,20 @@ from jaxtyping import Array, Bool, Float
 
 from .._linalg import psd_solve, symmetrize
 from .._results import RESULTS
-from ..mechanics import PlanarTendonRobot, ShootingSolver, tip_pose_and_jacobians
+import diffrax as dfx
+
+from ..mechanics import ShootingSolver
+
+#: The filters' default model solver: forward-mode-only derivatives (J and C), which
+#: makes a Monte Carlo about 1.6x faster. Pass `solver=cf.ShootingSolver()` to a filter
+#: to differentiate through it in reverse mode (e.g. `jax.grad` of a Monte Carlo RMSE).
+FORWARD_ONLY_SOLVER = ShootingSolver(ode_adjoint=dfx.ForwardMode())
 from ._paper_ekf import paper_ekf_step
 
 
 class FilterStep(eqx.Module):
     """What a filter reports at each step: the force mean (2,) and covariance (2, 2)
-    in SI units, and whether the model solve behind this step succeeded (a failed
+    in SI units, and whether the model solves behind this step succeeded (a failed
     step leaves the filter's state unchanged and is counted, never propagated)."""
 
     F_mean: Float[Array, "2"]
@@ -27,14 +48,14 @@ class FilterStep(eqx.Module):
 
 
 class AbstractForceFilter(eqx.Module):
-    """A force filter: a strategy passed to `run_filter` and the Monte Carlo."""
+    """A force filter: a strategy passed to `run_filter` and `monte_carlo`."""
 
     @abc.abstractmethod
-    def init(self, robot: PlanarTendonRobot, z0: Array):
-        """The initial state, given the first measurement (for sizes and τ)."""
+    def init(self, model, z0: Array):
+        """The initial state, given the first measurement (for sizes)."""
 
     @abc.abstractmethod
-    def step(self, robot: PlanarTendonRobot, state, z: Array):
+    def step(self, model, state, z: Array):
         """Consume one measurement; return `(new_state, FilterStep)`."""
 
 
@@ -42,100 +63,321 @@ def _mask(ok, new, old):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
 
 
+def _all_finite(*xs):
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in xs]))
+
+
+def _eye(n):
+    return jnp.eye(n)
+
+
 class PaperEKF(AbstractForceFilter):
-    r"""The paper's filter (eqs. 19–20, `paper_ekf_update`): each step re-linearises at
-    $(z_\tau, \hat F_{t-1})$ with the fixed input covariance $\Sigma_F$; only the force
-    mean is carried over. `Q` is the measurement covariance the filter is told
-    (Q/N for an N-average sensor)."""
+    r"""The paper's filter (eqs. 19–20, see `paper_ekf_update`): each step re-linearises
+    at $(z_\tau, \hat F_{t-1})$ with the fixed input covariance $\Sigma_F$; only the
+    force mean is carried over."""
 
     Q: Float[Array, "m m"]
     Sigma_F: Float[Array, "2 2"]
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
-    solver: ShootingSolver = ShootingSolver()
+    solver: ShootingSolver = FORWARD_ONLY_SOLVER
 
-    def init(self, robot, z0):
-        del robot, z0
+    def init(self, model, z0):
+        del model, z0
         return jnp.asarray(self.F0, dtype=float)
 
-    def step(self, robot, F_prev, z):
-        mean, cov, result = paper_ekf_step(robot, z, F_prev, self.Q, self.Sigma_F, solver=self.solver)
+    def step(self, model, F_prev, z):
+        mean, cov, result = paper_ekf_step(model, z, F_prev, self.Q, self.Sigma_F, solver=self.solver)
         m = z.shape[0]
-        ok = (result == RESULTS.successful) & jnp.all(jnp.isfinite(mean)) & jnp.all(jnp.isfinite(cov))
+        ok = (result == RESULTS.successful) & _all_finite(mean, cov)
         F_new = jnp.where(ok, mean[m:], F_prev)
         return F_new, FilterStep(F_new, jnp.where(ok, cov[m:, m:], jnp.nan), ok)
 
 
-class RecursiveEKFState(eqx.Module):
-    x: Float[Array, " k"]  # [τ (n), F (2)]
+class GaussianState(eqx.Module):
+    """Mean `x = [τ (n), F (2)]` and covariance `P` of a recursive filter."""
+
+    x: Float[Array, " k"]
     P: Float[Array, "k k"]
     started: Bool[Array, ""]
 
 
-class RecursiveEKF(AbstractForceFilter):
-    r"""A recursive EKF with a random-walk model of the actuation and the force.
+class _RandomWalkFilter(AbstractForceFilter):
+    """Shared by the recursive filters: a random walk on x = [τ, F].
 
-    State $x = [\tau, F]$ with covariance $P$ carried across steps. Per step:
+    Prediction: $x^- = x$, $P^- = P + W$, $W = \\mathrm{blkdiag}(W_\\tau, W_F)$. At the
+    first step the prior on τ is centred on the first τ measurement with covariance
+    `tau0_scale`·Q_ττ (weak; it only fixes the linearisation point) and the force prior
+    is $N(F_0, P_{F,0})$."""
 
-    $$x^- = x,\qquad P^- = P + W,\qquad W = \mathrm{blkdiag}(W_\tau, W_F)$$
-    $$h(x) = [g(\tau, F); \tau],\qquad
-      H = \begin{bmatrix} J & C \\ I & 0 \end{bmatrix}\ \text{at}\ x^-$$
-    $$S = H P^- H^\top + Q,\quad K = P^- H^\top S^{-1},\quad x = x^- + K(z - h(x^-))$$
-    $$P = (I - KH)P^-(I - KH)^\top + K Q K^\top \quad\text{(Joseph form)}$$
+    Q: eqx.AbstractVar[Array]
+    W_tau: eqx.AbstractVar[Array]
+    W_F: eqx.AbstractVar[Array]
+    P_F0: eqx.AbstractVar[Array]
+    F0: eqx.AbstractVar[Array]
+    tau0_scale: eqx.AbstractVar[float]
+    solver: eqx.AbstractVar[ShootingSolver]
 
-    τ is a state measured once per step (not reused as an input). On the first step
-    the prior on τ is centred on the first τ measurement with covariance
-    `tau0_scale`·Q_ττ (a weak prior that only fixes the linearisation point); the
-    force prior is $N(F_0, P_{F,0})$.
+    def init(self, model, z0):
+        n = model.num_tendons
+        x = jnp.concatenate([jnp.zeros(n), jnp.asarray(self.F0, dtype=float)])
+        P = jnp.zeros((n + 2, n + 2)).at[n:, n:].set(self.P_F0)
+        return GaussianState(x, P, jnp.array(False))
 
-    **Arguments:** `Q` the measurement covariance the filter is told; `W_tau` (n, n)
-    and `W_F` (2, 2) process noise per step (SI); `P_F0` the initial force
-    covariance (default the paper's Σ_F, 100 mN² each); `F0`; `tau0_scale`.
+    def _predict(self, model, state, z):
+        n = model.num_tendons
+        x = jnp.where(state.started, state.x, state.x.at[:n].set(z[3:]))
+        W = jnp.zeros_like(state.P).at[:n, :n].set(self.W_tau).at[n:, n:].set(self.W_F)
+        P_start = state.P.at[:n, :n].set(self.tau0_scale * self.Q[3:, 3:])
+        P = jnp.where(state.started, state.P + W, P_start)
+        return x, P
+
+    def _finish(self, model, state, x, P, ok):
+        n = model.num_tendons
+        ok = ok & _all_finite(x, P)
+        new = _mask(ok, GaussianState(x, P, jnp.array(True)), state)
+        return new, FilterStep(new.x[n:], jnp.where(ok, new.P[n:, n:], jnp.nan), ok)
+
+
+def _measurement_jacobian(J, C):
+    n = J.shape[1]
+    return jnp.block([[J, C], [_eye(n), jnp.zeros((n, 2))]])
+
+
+def _joseph_update(x_prior, P_prior, H, residual, Q):
+    """Kalman update with the Joseph-form covariance (stable for any gain)."""
+    S = H @ P_prior @ H.T + Q
+    K = psd_solve(S, H @ P_prior).T
+    x = x_prior + K @ residual
+    A = _eye(P_prior.shape[0]) - K @ H
+    P = symmetrize(A @ P_prior @ A.T + K @ Q @ K.T)
+    return x, P
+
+
+class RecursiveEKF(_RandomWalkFilter):
+    r"""A recursive EKF with a random-walk model of τ and F and the covariance
+    carried across steps; τ is a state measured once per step.
+
+    $$h(x) = [g(\tau, F); \tau],\qquad H = \begin{bmatrix} J & C \\ I & 0\end{bmatrix}
+      \text{ at } x^-,\qquad S = HP^-H^\top + Q,\quad K = P^-H^\top S^{-1}$$
+    $$x = x^- + K(z - h(x^-)),\qquad P = (I-KH)P^-(I-KH)^\top + KQK^\top$$
+
+    **Arguments:** `Q`; `W_tau` (n, n) and `W_F` (2, 2), the process noise per step
+    (SI); `P_F0` the initial force covariance (default (50 mN)² per axis: the paper's
+    forces, up to 100 mN per axis, lie within 2σ, where the paper's Σ_F = (10 mN)² is
+    far too confident for test 2; much wider priors put the UKF's sigma points past
+    the robot's buckling load, ≈ 0.18 N, where the model has no solution);
+    `F0`; `tau0_scale`; `solver`.
     """
 
     Q: Float[Array, "m m"]
     W_tau: Float[Array, "n n"]
     W_F: Float[Array, "2 2"]
-    P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 1e-4)
+    P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.05**2)
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
     tau0_scale: float = 100.0
-    solver: ShootingSolver = ShootingSolver()
+    solver: ShootingSolver = FORWARD_ONLY_SOLVER
 
-    def init(self, robot, z0):
-        n = robot.num_tendons
-        x = jnp.concatenate([jnp.zeros(n), jnp.asarray(self.F0, dtype=float)])
-        P = jnp.zeros((n + 2, n + 2)).at[n:, n:].set(self.P_F0)
-        return RecursiveEKFState(x, P, jnp.array(False))
-
-    def step(self, robot, state, z):
-        n = robot.num_tendons
-        # First step: centre the τ prior on the measurement.
-        x_prior = jnp.where(state.started, state.x, state.x.at[:n].set(z[3:]))
-        P_tau0 = self.tau0_scale * self.Q[3:, 3:]
-        P_start = state.P.at[:n, :n].set(P_tau0)
-        W = jnp.zeros_like(state.P).at[:n, :n].set(self.W_tau).at[n:, n:].set(self.W_F)
-        P_prior = jnp.where(state.started, state.P + W, P_start)
-        tau, F = x_prior[:n], x_prior[n:]
-        p, J, C, sol = tip_pose_and_jacobians(robot, tau, F, solver=self.solver)
-        h = jnp.concatenate([p, tau])
-        H = jnp.block([[J, C], [jnp.eye(n), jnp.zeros((n, 2))]])
-        S = H @ P_prior @ H.T + self.Q
-        K = psd_solve(S, H @ P_prior).T
-        x = x_prior + K @ (z - h)
-        A = jnp.eye(n + 2) - K @ H
-        P = symmetrize(A @ P_prior @ A.T + K @ self.Q @ K.T)
-        ok = sol.converged & jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(P))
-        new = RecursiveEKFState(x, P, jnp.array(True))
-        new = _mask(ok, new, state)
-        return new, FilterStep(new.x[n:], jnp.where(ok, new.P[n:, n:], jnp.nan), ok)
+    def step(self, model, state, z):
+        n = model.num_tendons
+        x_prior, P_prior = self._predict(model, state, z)
+        p, J, C, ok = model.linearize(x_prior[:n], x_prior[n:], solver=self.solver)
+        h = jnp.concatenate([p, x_prior[:n]])
+        x, P = _joseph_update(x_prior, P_prior, _measurement_jacobian(J, C), z - h, self.Q)
+        return self._finish(model, state, x, P, ok)
 
 
-def run_filter(filt: AbstractForceFilter, robot: PlanarTendonRobot, zs: Float[Array, "T m"]) -> FilterStep:
+class IteratedEKF(_RandomWalkFilter):
+    r"""The iterated EKF: Gauss–Newton on each step's MAP problem
+    $\min_x \|z - h(x)\|^2_{Q^{-1}} + \|x - x^-\|^2_{(P^-)^{-1}}$, with a fixed number
+    of iterations. Iteration $i$ linearises at $x_i$ ($H_i$, $K_i$):
+
+    $$x_{i+1} = x^- + K_i\big(z - h(x_i) - H_i(x^- - x_i)\big)$$
+
+    and the covariance is the Joseph form at the last linearisation. With one
+    iteration it is the EKF; the random-walk model is that of `RecursiveEKF`. An
+    iteration whose model solve fails is not taken (the previous iterate stands); only
+    a failure of the first, EKF, linearisation fails the step.
+    """
+
+    Q: Float[Array, "m m"]
+    W_tau: Float[Array, "n n"]
+    W_F: Float[Array, "2 2"]
+    P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.05**2)
+    F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
+    tau0_scale: float = 100.0
+    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    iterations: int = eqx.field(static=True, default=3)
+
+    def step(self, model, state, z):
+        n = model.num_tendons
+        x_prior, P_prior = self._predict(model, state, z)
+        x_i = x_prior
+        for i in range(self.iterations):
+            p, J, C, ok_i = model.linearize(x_i[:n], x_i[n:], solver=self.solver)
+            H = _measurement_jacobian(J, C)
+            h = jnp.concatenate([p, x_i[:n]])
+            residual = z - h - H @ (x_prior - x_i)
+            x_next, P_next = _joseph_update(x_prior, P_prior, H, residual, self.Q)
+            ok_i = ok_i & _all_finite(x_next, P_next)
+            if i == 0:
+                # The first iterate is the EKF update: it must succeed.
+                ok, x_i, P = ok_i, x_next, P_next
+            else:
+                # A later relinearisation that fails (a load where the model has no
+                # solution) is not taken; the previous iterate stands.
+                x_i = jnp.where(ok_i, x_next, x_i)
+                P = jnp.where(ok_i, P_next, P)
+        return self._finish(model, state, x_i, P, ok)
+
+
+class UnscentedKF(_RandomWalkFilter):
+    r"""The unscented Kalman filter on the random-walk model of `RecursiveEKF`.
+
+    Sigma points $\mathcal X_0 = x^-$, $\mathcal X_{\pm i} = x^- \pm
+    \sqrt{(k+\lambda)}\,[L]_i$ with $P^- = LL^\top$, $\lambda = \alpha^2(k+\kappa) - k$,
+    are run through the model (vmapped); with weights $w^m, w^c$:
+
+    $$\hat z = \sum w^m_j h(\mathcal X_j),\quad S = \sum w^c_j (h_j - \hat z)(h_j - \hat z)^\top + Q,
+      \quad P_{xz} = \sum w^c_j (\mathcal X_j - x^-)(h_j - \hat z)^\top$$
+    $$K = P_{xz}S^{-1},\qquad x = x^- + K(z - \hat z),\qquad P = P^- - KSK^\top$$
+    """
+
+    Q: Float[Array, "m m"]
+    W_tau: Float[Array, "n n"]
+    W_F: Float[Array, "2 2"]
+    P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.05**2)
+    F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
+    tau0_scale: float = 100.0
+    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    alpha: float = 1.0
+    beta: float = 2.0
+    kappa: float = 0.0
+
+    def step(self, model, state, z):
+        n = model.num_tendons
+        k = n + 2
+        x_prior, P_prior = self._predict(model, state, z)
+        lam = self.alpha**2 * (k + self.kappa) - k
+        L = jnp.linalg.cholesky(symmetrize(P_prior))
+        offsets = jnp.sqrt(k + lam) * L.T  # rows are the columns of L
+        points = jnp.concatenate([x_prior[None], x_prior + offsets, x_prior - offsets])
+        w_m = jnp.full(2 * k + 1, 1.0 / (2 * (k + lam))).at[0].set(lam / (k + lam))
+        w_c = w_m.at[0].add(1 - self.alpha**2 + self.beta)
+        p, ok = jax.vmap(lambda x: model.predict(x[:n], x[n:], solver=self.solver))(points)
+        h = jnp.concatenate([p, points[:, :n]], axis=1)
+        z_hat = w_m @ h
+        dz = h - z_hat
+        dx = points - x_prior
+        S = symmetrize((w_c[:, None] * dz).T @ dz + self.Q)
+        P_xz = (w_c[:, None] * dx).T @ dz
+        K = psd_solve(S, P_xz.T).T
+        x = x_prior + K @ (z - z_hat)
+        P = symmetrize(P_prior - K @ S @ K.T)
+        return self._finish(model, state, x, P, jnp.all(ok))
+
+
+class WindowState(eqx.Module):
+    zs: Float[Array, "K m"]  # ring buffer of the last K measurements
+    taus: Float[Array, "K n"]  # the current estimates of each buffered step's τ_t
+    valid: Bool[Array, " K"]
+    F: Float[Array, "2"]
+
+
+class SlidingWindowMAP(AbstractForceFilter):
+    r"""Sliding-window MAP: the force that best explains the last `window`
+    measurements, assuming it is constant over the window, with each step's τ_t an
+    unknown that is also measured (the factor-graph formulation of current work):
+
+    $$(\hat F, \hat\tau_t) = \arg\min \sum_{t \in \text{window}}
+       \big\|z_t - [g(\tau_t, F); \tau_t]\big\|^2_{Q^{-1}}
+       + \|F - F_0\|^2_{P_{F,0}^{-1}} .$$
+
+    Solved by `iterations` Gauss–Newton steps per measurement, warm-started at the
+    previous estimates. Each step's residual is linearised with
+    $A_t = \begin{bmatrix} J_t & C_t \\ I & 0\end{bmatrix}$; the normal equations are
+    block-arrow shaped, so each τ_t is eliminated by its Schur complement:
+
+    $$S = \sum_t \big(\mathcal I^t_{FF} - \mathcal I^t_{F\tau}(\mathcal I^t_{\tau\tau})^{-1}
+        \mathcal I^t_{\tau F}\big) + P_{F,0}^{-1},\qquad
+      \delta F = S^{-1}\Big(\sum_t \big(b^t_F - \mathcal I^t_{F\tau}(\mathcal I^t_{\tau\tau})^{-1} b^t_\tau\big)
+        - P_{F,0}^{-1}(F - F_0)\Big),$$
+    $$\delta\tau_t = (\mathcal I^t_{\tau\tau})^{-1}(b^t_\tau - \mathcal I^t_{\tau F}\,\delta F),
+      \qquad \mathcal I^t = A_t^\top Q^{-1} A_t,\quad b^t = A_t^\top Q^{-1} r_t ,$$
+
+    and the reported covariance is $S^{-1}$ at the last linearisation (the
+    marginal Laplace covariance of F). A long window approaches the Cramér–Rao bound
+    of a static force; its length trades that against how long a changed force
+    takes to leave the window (a window that spans a change is biased).
+
+    The prior $P_{F,0}$ defaults to (0.2 N)² per axis, about the buckling load of the
+    paper's robot (π²EI/4L² ≈ 0.18 N): weak inside the physical range, but it keeps a
+    window that spans a force change from wandering to loads where the model has no
+    solution. If a model solve fails, the step is counted as a failure and the
+    estimate restarts from the prior mean.
+    """
+
+    Q: Float[Array, "m m"]
+    window: int = eqx.field(static=True, default=50)
+    P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.2**2)
+    F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
+    iterations: int = eqx.field(static=True, default=2)
+    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+
+    def init(self, model, z0):
+        K, n = self.window, model.num_tendons
+        return WindowState(
+            jnp.zeros((K, z0.shape[0])),
+            jnp.zeros((K, n)),
+            jnp.zeros(K, dtype=bool),
+            jnp.asarray(self.F0, dtype=float),
+        )
+
+    def step(self, model, state, z):
+        n = model.num_tendons
+        zs = jnp.concatenate([state.zs[1:], z[None]])
+        valid = jnp.concatenate([state.valid[1:], jnp.array([True])])
+        # the new step's τ starts at its measurement; padding entries sit on it too
+        taus = jnp.concatenate([state.taus[1:], z[None, 3:]])
+        taus = jnp.where(valid[:, None], taus, z[3:])
+        w = valid.astype(float)
+        Q_inv = psd_solve(self.Q, jnp.eye(self.Q.shape[0]))
+        prior_info = psd_solve(self.P_F0, jnp.eye(2))
+        F, ok = state.F, jnp.array(True)
+        for _ in range(self.iterations):
+            p, J, C, ok_t = jax.vmap(lambda t: model.linearize(t, F, solver=self.solver))(taus)
+            A = jax.vmap(_measurement_jacobian)(J, C)  # (K, m, n+2)
+            r = zs - jnp.concatenate([p, taus], axis=1)  # (K, m)
+            info = jnp.einsum("kai,ab,kbj->kij", A, Q_inv, A) * w[:, None, None]
+            grad = jnp.einsum("kai,ab,kb->ki", A, Q_inv, r) * w[:, None]
+            I_tt = info[:, :n, :n] + (1 - w)[:, None, None] * jnp.eye(n)  # padding: identity
+            I_tF, I_FF = info[:, :n, n:], info[:, n:, n:]
+            G = jax.vmap(psd_solve)(I_tt, I_tF)  # I_tt⁻¹ I_τF  (K, n, 2)
+            g_t = jax.vmap(psd_solve)(I_tt, grad[:, :n])  # I_tt⁻¹ b_τ  (K, n)
+            S = jnp.sum(I_FF - jnp.einsum("kia,kib->kab", I_tF, G), axis=0) + prior_info
+            b = jnp.sum(grad[:, n:] - jnp.einsum("kia,ki->ka", I_tF, g_t), axis=0)
+            dF = psd_solve(S, b - prior_info @ (F - self.F0))
+            dtau = g_t - jnp.einsum("kia,a->ki", G, dF)
+            ok = ok & jnp.all(ok_t | ~valid) & _all_finite(dF, dtau, S)
+            F = jnp.where(ok, F + dF, F)
+            taus = jnp.where(ok, taus + dtau * w[:, None], taus)
+        cov = symmetrize(psd_solve(S, jnp.eye(2)))
+        restart = WindowState(zs, jnp.where(valid[:, None], zs[:, 3:], z[3:]), valid,
+                              jnp.asarray(self.F0, dtype=float))
+        new = _mask(ok, WindowState(zs, taus, valid, F), restart)
+        return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), ok)
+
+
+def symmetrize_batch(A):
+    return 0.5 * (A + jnp.swapaxes(A, -1, -2))
+
+
+def run_filter(filt: AbstractForceFilter, model, zs: Float[Array, "T m"]) -> FilterStep:
     """Run a filter over measurements `zs` (T, m) with `lax.scan`; returns the
     `FilterStep` of every step, stacked along a leading time axis."""
-    state = filt.init(robot, zs[0])
+    state = filt.init(model, zs[0])
 
     def body(state, z):
-        return filt.step(robot, state, z)
+        return filt.step(model, state, z)
 
     _, steps = jax.lax.scan(body, state, zs)
     return steps

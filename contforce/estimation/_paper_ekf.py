@@ -6,7 +6,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from .._linalg import check_covariance, check_vector, psd_solve, symmetrize
 from .._results import RESULTS
-from ..mechanics import PlanarTendonRobot, ShootingSolver, tip_pose_and_jacobians
+from ..mechanics import PlanarTendonRobot, ShootingSolver
 
 
 def paper_ekf_step(
@@ -23,7 +23,7 @@ def paper_ekf_step(
     n = robot.num_tendons
     m = 3 + n  # measurement size
     z_p, z_tau = z[:3], z[3:]
-    p_bar, J, C, sol = tip_pose_and_jacobians(robot, z_tau, F_prev, solver=solver)
+    p_bar, J, C, ok = robot.linearize(z_tau, F_prev, solver=solver)
     mu_bar = jnp.concatenate([p_bar, z_tau, F_prev])
     Sigma_i = jnp.zeros((m + 2, m + 2)).at[:m, :m].set(Q).at[m:, m:].set(Sigma_F)
     G = jnp.zeros((m + 2, m + 2))
@@ -34,7 +34,7 @@ def paper_ekf_step(
     K = psd_solve(S, H @ Sigma_bar).T  # Σ̄ Hᵀ S⁻¹ (S and Σ̄ symmetric)
     mean = mu_bar + K @ (z - H @ mu_bar)
     cov = symmetrize((jnp.eye(m + 2) - K @ H) @ Sigma_bar)
-    return mean, cov, sol.result
+    return mean, cov, RESULTS.where(ok, RESULTS.successful, RESULTS.nonfinite)
 
 
 @eqx.filter_jit

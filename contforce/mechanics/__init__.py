@@ -1,6 +1,7 @@
 """Mechanics: the robot model, its shooting solver, and exact J and C."""
 
 from ._integrator import UnrolledRungeKutta as UnrolledRungeKutta
+from ._linear import LinearForceModel as LinearForceModel
 from ._robot import PlanarTendonRobot as PlanarTendonRobot
 from ._shooting import (
     RodSolution as RodSolution,

@@ -202,6 +202,23 @@ class PlanarTendonRobot(eqx.Module):
 
         return jacobians(self, tau, F, **kwargs)
 
+    def linearize(self, tau, F, *, solver: ShootingSolver | None = None):
+        """The model interface the filters use: `(p, J, C, ok)` at `(tau, F)`, never
+        raising (`ok` False and NaNs on a failed solve)."""
+        from ._shooting import ShootingSolver, tip_pose_and_jacobians
+
+        p, J, C, sol = tip_pose_and_jacobians(
+            self, tau, F, solver=ShootingSolver() if solver is None else solver
+        )
+        return p, J, C, sol.converged
+
+    def predict(self, tau, F, *, solver: ShootingSolver | None = None):
+        """The model interface the filters use: `(p, ok)` at `(tau, F)`, never raising."""
+        from ._shooting import ShootingSolver, solve_rod
+
+        sol = solve_rod(self, tau, F, solver=ShootingSolver() if solver is None else solver)
+        return sol.tip_pose, sol.converged
+
     def tip_pose_and_jacobians(self, tau, F, **kwargs):
         """`(p, J, C, solution)` in one forward-mode pass; see
         `contforce.tip_pose_and_jacobians`."""

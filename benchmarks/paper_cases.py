@@ -1,0 +1,54 @@
+"""Every filter on the paper's four cases: final force RMSE against the Cramér–Rao
+bound, NEES, 3σ coverage, failures. Prints the README's table.
+
+Run:  python benchmarks/paper_cases.py [--trials 200]
+"""
+
+import argparse
+
+import jax.numpy as jnp
+import numpy as np
+
+import contforce as cf
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    robot = cf.PlanarTendonRobot()
+    Q = jnp.diag(jnp.array([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6]))
+    Sigma_F = jnp.eye(2) * 1e-4
+    W_tau, W_F = jnp.eye(2) * (0.5e-3) ** 2, jnp.eye(2) * (2e-3) ** 2
+    cases = [
+        ("fig5", cf.paper_test1(), 1, 10),
+        ("fig6", cf.paper_test1(), 10, 10),
+        ("fig7", cf.paper_test2(), 1, 50),
+        ("fig8", cf.paper_test2(), 100, 50),
+    ]
+    print(f"{args.trials} trials, seed {args.seed}; RMSE and bound in mN; NEES in-bounds = "
+          "fraction of steps 20-99 whose mean NEES lies in the 95% chi2 bounds")
+    print("| case | filter | final RMSE | CRLB | ratio | final NEES | NEES in-bounds | 3σ coverage | failures |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, scenario, N, static_from in cases:
+        bound = float(jnp.sqrt(jnp.trace(cf.scenario_force_crlb(robot, scenario, Q / N, static_from))))
+        filters = {
+            "paper EKF": cf.PaperEKF(Q / N, Sigma_F),
+            "recursive EKF": cf.RecursiveEKF(Q / N, W_tau, W_F),
+            "iterated EKF": cf.IteratedEKF(Q / N, W_tau, W_F),
+            "UKF": cf.UnscentedKF(Q / N, W_tau, W_F),
+            "sliding-window MAP (50)": cf.SlidingWindowMAP(Q / N, window=50),
+        }
+        for fname, filt in filters.items():
+            m = cf.monte_carlo(robot, scenario, filt, Q, num_trials=args.trials, seed=args.seed,
+                               num_average=N).metrics
+            lo, hi = m["nees_bounds"]
+            inb = float(np.mean((m["nees"][20:] >= lo) & (m["nees"][20:] <= hi)))
+            print(f"| {name} | {fname} | {m['final_rmse'] * 1e3:.2f} | {bound * 1e3:.2f} | "
+                  f"{m['final_rmse'] / bound:.2f} | {m['final_nees']:.2f} | {inb:.2f} | "
+                  f"{m['final_coverage_3sigma']:.2f} | {m['solver_failures']} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

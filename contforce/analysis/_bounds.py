@@ -1,0 +1,56 @@
+r"""Cramér–Rao lower bounds on the tip force.
+
+One measurement $z = [g(\tau, F); \tau] + v$, $v \sim N(0, Q)$, with τ and F both
+unknown: the Fisher information of $(\tau, F)$ is $A^\top Q^{-1} A$ with
+$A = \begin{bmatrix} J & C \\ I & 0 \end{bmatrix}$, and the bound on F is the force
+block of its inverse, i.e. the inverse of the Schur complement
+
+$$\mathcal I_F = A_F^\top Q^{-1} A_F - A_F^\top Q^{-1} A_\tau
+   (A_\tau^\top Q^{-1} A_\tau)^{-1} A_\tau^\top Q^{-1} A_F .$$
+
+Over a trajectory with a static force and a new unknown τ_t at every step, the
+informations $\mathcal I_{F,t}$ add. Everything is differentiable in Q, τ, F and the
+robot's parameters (J and C come from `jax.jacfwd`).
+"""
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from .._linalg import psd_solve, symmetrize
+
+
+def force_information(model, tau, F, Q) -> Float[Array, "2 2"]:
+    """The Fisher information on F from one measurement, τ marginalised (SI, 1/N²)."""
+    n = model.num_tendons
+    _, J, C, _ = model.linearize(jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float))
+    A = jnp.block([[J, C], [jnp.eye(n), jnp.zeros((n, 2))]])
+    info = A.T @ psd_solve(jnp.asarray(Q, dtype=float), A)
+    I_tt, I_tF, I_FF = info[:n, :n], info[:n, n:], info[n:, n:]
+    return symmetrize(I_FF - I_tF.T @ psd_solve(I_tt, I_tF))
+
+
+def force_crlb(model, tau: ArrayLike, F: ArrayLike, Q: ArrayLike, num_measurements: int | ArrayLike = 1):
+    """The Cramér–Rao bound (2, 2), in N², on F from `num_measurements` independent
+    measurements z = [g(τ, F); τ] + v, v ~ N(0, Q) at the same (τ, F)."""
+    info = force_information(model, tau, F, Q) * num_measurements
+    return symmetrize(jnp.linalg.inv(info))
+
+
+def trajectory_force_crlb(model, taus: ArrayLike, F: ArrayLike, Q: ArrayLike):
+    """The bound (2, 2) on a static force F seen over a trajectory τ_t (T, n), one
+    measurement per step with covariance Q and each step's τ_t unknown (measured)."""
+    infos = jax.vmap(lambda t: force_information(model, t, F, Q))(jnp.asarray(taus, dtype=float))
+    return symmetrize(jnp.linalg.inv(jnp.sum(infos, axis=0)))
+
+
+def scenario_force_crlb(model, scenario, Q, static_from: int):
+    """The trajectory bound for a scenario whose force is static from step
+    `static_from` to the end: uses τ_t and F over those steps."""
+    F = scenario.F[-1]
+    return trajectory_force_crlb(model, scenario.tau[static_from:], F, Q)
+
+
+def rms(cov) -> Array:
+    """The RMS error √trace(cov) of a force covariance (N)."""
+    return jnp.sqrt(jnp.trace(cov))

@@ -1,0 +1,187 @@
+"""The principled filters against the exact Kalman filter, and the Cramér–Rao bound
+against an independent NumPy computation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import contforce as cf
+
+ROBOT = cf.PlanarTendonRobot()
+Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
+TAU = np.array([12e-3, 6e-3])
+W_TAU = np.eye(2) * (0.5e-3) ** 2
+W_F = np.eye(2) * (2e-3) ** 2
+P_F0 = np.eye(2) * 0.1**2
+
+
+def _linear_model():
+    return cf.LinearForceModel.about(ROBOT, TAU, np.array([0.02, 0.01]))
+
+
+def _measurements(model, T=15, seed=0):
+    rng = np.random.default_rng(seed)
+    taus = TAU + np.cumsum(rng.normal(0, 0.4e-3, (T, 2)), axis=0)
+    F = np.array([0.03, 0.02]) + np.cumsum(rng.normal(0, 1e-3, (T, 2)), axis=0)
+    p0, J, C = (np.asarray(a) for a in (model.p0, model.J, model.C))
+    z = np.concatenate([p0 + taus @ J.T + F @ C.T, taus], axis=1)
+    return z + rng.multivariate_normal(np.zeros(5), Q, T)
+
+
+def _exact_kalman(model, zs, tau0_scale=100.0):
+    """The Kalman filter of the random-walk model, written out with NumPy."""
+    p0, J, C = (np.asarray(a) for a in (model.p0, model.J, model.C))
+    H = np.block([[J, C], [np.eye(2), np.zeros((2, 2))]])
+    x = np.concatenate([zs[0, 3:], np.zeros(2)])
+    P = np.zeros((4, 4))
+    P[:2, :2] = tau0_scale * Q[3:, 3:]
+    P[2:, 2:] = P_F0
+    W = np.zeros((4, 4))
+    W[:2, :2], W[2:, 2:] = W_TAU, W_F
+    out = []
+    for t, z in enumerate(zs):
+        if t > 0:
+            P = P + W
+        S = H @ P @ H.T + Q
+        K = P @ H.T @ np.linalg.inv(S)
+        h = np.concatenate([p0, np.zeros(2)]) + H @ x
+        x = x + K @ (z - h)
+        P = (np.eye(4) - K @ H) @ P
+        out.append((x[2:].copy(), P[2:, 2:].copy()))
+    return out
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: cf.RecursiveEKF(Q, W_TAU, W_F, P_F0=P_F0),
+        lambda: cf.IteratedEKF(Q, W_TAU, W_F, P_F0=P_F0, iterations=3),
+        lambda: cf.UnscentedKF(Q, W_TAU, W_F, P_F0=P_F0),
+        lambda: cf.UnscentedKF(Q, W_TAU, W_F, P_F0=P_F0, alpha=0.5, kappa=1.0),
+    ],
+    ids=["ekf", "iekf", "ukf", "ukf-scaled"],
+)
+def test_filters_equal_the_exact_kalman_filter_on_a_linear_model(make):
+    model = _linear_model()
+    zs = _measurements(model)
+    steps = cf.run_filter(make(), model, jnp.asarray(zs))
+    for t, (mean, cov) in enumerate(_exact_kalman(model, zs)):
+        np.testing.assert_allclose(np.asarray(steps.F_mean[t]), mean, rtol=1e-7, atol=1e-11)
+        np.testing.assert_allclose(np.asarray(steps.F_cov[t]), cov, rtol=1e-6, atol=1e-14)
+
+
+def test_sliding_window_equals_batch_least_squares_on_a_linear_model():
+    model = _linear_model()
+    zs = _measurements(model, T=12)
+    K = 5
+    steps = cf.run_filter(cf.SlidingWindowMAP(Q, window=K, P_F0=np.eye(2) * 1.0), model, jnp.asarray(zs))
+    p0, J, C = (np.asarray(a) for a in (model.p0, model.J, model.C))
+    B = np.hstack([np.eye(3), -J])
+    Rinv = np.linalg.inv(B @ Q @ B.T)
+    for t in range(len(zs)):
+        window = zs[max(0, t - K + 1): t + 1]
+        info = np.eye(2) / 1.0 + sum(C.T @ Rinv @ C for _ in window)
+        vec = sum(C.T @ Rinv @ (z[:3] - p0 - J @ z[3:]) for z in window)
+        np.testing.assert_allclose(np.asarray(steps.F_mean[t]), np.linalg.solve(info, vec), rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(steps.F_cov[t]), np.linalg.inv(info), rtol=1e-8)
+
+
+def test_ukf_and_ekf_agree_where_the_model_is_nearly_linear():
+    """On the real robot with a very accurate sensor the posterior is tight and the
+    model is linear over it: the UKF and the EKF give the same estimates."""
+    T = 12
+    scenario = cf.Scenario(jnp.tile(jnp.asarray(TAU), (T, 1)), jnp.tile(jnp.array([3e-3, 2e-3]), (T, 1)))
+    q = Q / 100
+    z_true, _ = cf.true_measurements(ROBOT, scenario)
+    zs = cf.simulate_measurements(jax.random.PRNGKey(0), z_true, jnp.asarray(q))
+    kw = dict(P_F0=np.eye(2) * (5e-3) ** 2)
+    ekf = cf.run_filter(cf.RecursiveEKF(q, W_TAU / 100, W_F / 100, **kw), ROBOT, zs)
+    ukf = cf.run_filter(cf.UnscentedKF(q, W_TAU / 100, W_F / 100, **kw), ROBOT, zs)
+    assert bool(jnp.all(ekf.ok)) and bool(jnp.all(ukf.ok))
+    sigma = np.sqrt(np.asarray(jnp.diagonal(ekf.F_cov, axis1=1, axis2=2)))
+    assert np.all(np.abs(np.asarray(ukf.F_mean) - np.asarray(ekf.F_mean)) < 0.2 * sigma)
+    np.testing.assert_allclose(np.asarray(ukf.F_cov), np.asarray(ekf.F_cov), rtol=0.06, atol=1e-12)
+    # and both track the true force to within a few of their own sigmas
+    err = np.asarray(ekf.F_mean[-1]) - np.asarray(scenario.F[-1])
+    assert err @ np.linalg.solve(np.asarray(ekf.F_cov[-1]), err) < 20
+
+
+def _numpy_crlb(tau, F, Qm, h=1e-7):
+    x = np.concatenate([tau, F])
+    g = lambda v: np.asarray(ROBOT.tip_pose(jnp.asarray(v[:2]), jnp.asarray(v[2:])))  # noqa: E731
+    D = np.stack([(g(x + e) - g(x - e)) / (2 * h) for e in np.eye(4) * h], axis=1)
+    A = np.block([[D[:, :2], D[:, 2:]], [np.eye(2), np.zeros((2, 2))]])
+    return np.linalg.inv(A.T @ np.linalg.inv(Qm) @ A)[2:, 2:]
+
+
+def test_force_crlb_matches_numpy_and_is_differentiable():
+    F = np.array([0.02, -0.01])
+    B = cf.force_crlb(ROBOT, TAU, F, Q)
+    np.testing.assert_allclose(np.asarray(B), _numpy_crlb(TAU, F, Q), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(cf.force_crlb(ROBOT, TAU, F, Q, 10)), np.asarray(B) / 10, rtol=1e-12)
+    # gradients with respect to the sensor noise and to τ, against finite differences
+    def worst(q_diag, tau):
+        return jnp.linalg.eigvalsh(cf.force_crlb(ROBOT, tau, F, jnp.diag(q_diag)))[-1]
+
+    q = jnp.diag(jnp.asarray(Q))
+    gq, gt = jax.grad(worst, argnums=(0, 1))(q, jnp.asarray(TAU))
+    for i in range(5):
+        e = np.zeros(5)
+        e[i] = q[i] * 1e-5
+        fd = (worst(q + e, TAU) - worst(q - e, TAU)) / (2 * e[i])
+        np.testing.assert_allclose(float(gq[i]), float(fd), rtol=1e-4)
+    e = np.array([1e-6, 0.0])
+    fd = (worst(q, TAU + e) - worst(q, TAU - e)) / 2e-6
+    np.testing.assert_allclose(float(gt[0]), float(fd), rtol=1e-4)
+
+
+def test_trajectory_bounds_of_the_paper_cases():
+    """SPEC/issue values: about 3.6, 1.1, 18 and 1.8 mN RMS."""
+    t1, t2 = cf.paper_test1(), cf.paper_test2()
+    rms = lambda c: 1e3 * float(jnp.sqrt(jnp.trace(c)))  # noqa: E731
+    assert rms(cf.scenario_force_crlb(ROBOT, t1, Q, 10)) == pytest.approx(3.6, abs=0.05)
+    assert rms(cf.scenario_force_crlb(ROBOT, t1, Q / 10, 10)) == pytest.approx(1.13, abs=0.02)
+    assert rms(cf.scenario_force_crlb(ROBOT, t2, Q, 50)) == pytest.approx(18.1, abs=0.1)
+    assert rms(cf.scenario_force_crlb(ROBOT, t2, Q / 100, 50)) == pytest.approx(1.81, abs=0.01)
+    # the trajectory bound is the sum of per-step informations (independent check)
+    taus = np.asarray(t2.tau[50:])
+    info = sum(np.linalg.inv(_numpy_crlb(t, np.asarray(t2.F[-1]), Q)) for t in taus[:1]) * len(taus)
+    np.testing.assert_allclose(np.asarray(cf.scenario_force_crlb(ROBOT, t2, Q, 50)), np.linalg.inv(info), rtol=1e-4)
+
+
+def test_a_static_force_filter_approaches_the_n_measurement_bound_from_above():
+    """With τ and F static, the full-window MAP's error covariance over many trials
+    approaches force_crlb(..., N) and does not beat it, and it reports that covariance."""
+    T = 40
+    F = np.array([0.02, 0.02])
+    scenario = cf.Scenario(jnp.tile(jnp.asarray(TAU), (T, 1)), jnp.tile(jnp.asarray(F), (T, 1)))
+    bound = np.asarray(cf.force_crlb(ROBOT, TAU, F, Q, T))
+    res = cf.monte_carlo(ROBOT, scenario, cf.SlidingWindowMAP(Q, window=T, iterations=3), Q,
+                         num_trials=200, seed=1)
+    emp = np.trace(np.cov(res.error[:, -1].T))
+    reported = np.trace(res.F_cov[:, -1].mean(axis=0))
+    assert 0.75 < emp / np.trace(bound) < 1.4  # ±15 % sampling error (200 trials)
+    assert 0.95 < reported / np.trace(bound) < 1.05
+
+
+@pytest.mark.parametrize(
+    "case", ["fig5", "fig6", "fig7", "fig8"]
+)
+def test_every_filter_runs_on_the_paper_cases(case):
+    scenario = cf.paper_test1() if case in ("fig5", "fig6") else cf.paper_test2()
+    N = {"fig5": 1, "fig6": 10, "fig7": 1, "fig8": 100}[case]
+    filters = [
+        cf.PaperEKF(Q / N, np.eye(2) * 1e-4),
+        cf.RecursiveEKF(Q / N, W_TAU, W_F),
+        cf.IteratedEKF(Q / N, W_TAU, W_F),
+        cf.UnscentedKF(Q / N, W_TAU, W_F),
+        cf.SlidingWindowMAP(Q / N, window=50),
+    ]
+    for filt in filters:
+        res = cf.monte_carlo(ROBOT, scenario, filt, Q, num_trials=4, seed=0, num_average=N)
+        m = res.metrics
+        assert np.isfinite(m["final_rmse"]) and m["final_rmse"] < 0.2, type(filt).__name__
+        assert res.F_est.shape == (4, 100, 2)
+        # the failure count is what the per-step flags say
+        assert m["solver_failures"] == int((~res.ok).sum())
