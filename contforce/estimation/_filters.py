@@ -31,7 +31,7 @@ import diffrax as dfx
 from ..mechanics import ShootingSolver
 
 #: The filters' default model solver: forward-mode-only derivatives (J and C), which
-#: makes a Monte Carlo about 1.6x faster. Pass `solver=cf.ShootingSolver()` to a filter
+#: makes a Monte Carlo about 1.2x faster on a CPU. Pass `solver=cf.ShootingSolver()` to a filter
 #: to differentiate through it in reverse mode (e.g. `jax.grad` of a Monte Carlo RMSE).
 FORWARD_ONLY_SOLVER = ShootingSolver(ode_adjoint=dfx.ForwardMode())
 from ._paper_ekf import paper_ekf_step
