@@ -1,10 +1,15 @@
 """The `contforce` command line.
 
     contforce [model] [--tau T1 T2 ...] [--force FX FY] [--moment M]
+    contforce sweep [CONFIG.toml] --out DIR [--trials N] [--seed S]
+    contforce estimate LOG.csv --out DIR [--filter NAME] [--config CONFIG.toml]
 
 `model` (the default) solves the paper's robot at the given actuation and tip load
 and prints the tip pose, J = ∂p/∂τ, C = ∂p/∂F and their singular values (the
 conditioning that makes force sensing hard). Inputs in mN m and mN.
+
+Every command validates its input before any work: a bad config, file or value
+exits with status 2 and one line on stderr naming the offending key or value.
 """
 
 from __future__ import annotations
@@ -58,6 +63,61 @@ def _model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from .sweep import load_config, run_sweep
+
+    config = load_config(args.config, trials=args.trials, seed=args.seed)
+    run_sweep(config, args.out, progress=None if not args.no_progress else False)
+    print(f"contforce: results in {args.out}/ (summary.csv, results.zarr, plots/)")
+    return 0
+
+
+def _estimate(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from .offline import estimate_from_log, plot_estimates, read_log, write_estimates
+    from .sweep._config import (
+        ConfigError, _build_robot, build_filter, parse_estimate_config, sensor_covariance)
+
+    text = None
+    if args.config is not None:
+        try:
+            text = Path(args.config).read_text()
+        except (OSError, UnicodeDecodeError) as error:
+            raise ConfigError(f"cannot read config {args.config!r}: "
+                              f"{getattr(error, 'strerror', None) or error}") from None
+    config = parse_estimate_config(text, source=args.config or "", filter=args.filter)
+    robot = _build_robot(config.robot)
+    n = robot.num_tendons
+    t, z, extra = read_log(args.log, n)
+    if extra:
+        print(f"contforce: note: not using column(s) {', '.join(extra)} of {args.log}", file=sys.stderr)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} exists and is not a directory")
+    case = config.case
+    Q = sensor_covariance(case, n)
+    filt = build_filter(case, Q / case.params["average"])
+    F_mean, F_cov, ok = estimate_from_log(robot, filt, z)
+    out.mkdir(parents=True, exist_ok=True)
+    write_estimates(out / "estimates.csv", t, F_mean, F_cov, ok)
+    from .sweep._store import atomic_write
+
+    atomic_write(out / "config.json", json.dumps(
+        {"log": str(args.log), "robot": config.robot, "estimate": case.params,
+         **({"sensor_covariance": case.sensor_covariance} if case.sensor_covariance else {})},
+        indent=2) + "\n")
+    plot_estimates(out / "estimates.png", t, F_mean, F_cov,
+                   f"{case.params['filter']} filter on {Path(args.log).name}")
+    sd = np.sqrt(F_cov[-1].diagonal()) * 1e3
+    print(f"contforce: {len(z)} rows, filter {case.params['filter']!r}, {int((~ok).sum())} failed steps")
+    print(f"  final force estimate: Fx = {F_mean[-1, 0] * 1e3:.2f} ± {sd[0]:.2f} mN, "
+          f"Fy = {F_mean[-1, 1] * 1e3:.2f} ± {sd[1]:.2f} mN (1σ)")
+    print(f"contforce: wrote {out}/estimates.csv and {out}/estimates.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="contforce",
@@ -66,6 +126,30 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command")
     model = sub.add_parser("model", help="tip pose, J and C of the paper's robot (default)")
     _model_arguments(model)
+
+    sweep = sub.add_parser(
+        "sweep", help="Monte Carlo sweep over scenarios, filters and noise levels",
+        description="Run a Monte Carlo sweep (default: the paper's four cases fig5-fig8). "
+        "Resumable: run the same command again to continue an interrupted sweep.")
+    sweep.add_argument("config", nargs="?", default=None, metavar="CONFIG.toml",
+                       help="sweep config (default: the built-in paper sweep)")
+    sweep.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    sweep.add_argument("--trials", type=int, default=None, help="override [sweep] trials")
+    sweep.add_argument("--seed", type=int, default=None, help="override [sweep] seed")
+    sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    est = sub.add_parser(
+        "estimate", help="estimate the tip force from a recorded log (CSV)",
+        description="Run a force filter over recorded measurements. LOG.csv has a header "
+        "naming the columns x, y, theta, tau1, tau2 (SI units: m, rad, N m) and optionally "
+        "t (s), one row per measurement in time order.")
+    est.add_argument("log", metavar="LOG.csv")
+    est.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    est.add_argument("--filter", default=None,
+                     help="paper, recursive, iterated, unscented or window (default: [estimate] "
+                     "filter in the config, else paper)")
+    est.add_argument("--config", default=None, metavar="CONFIG.toml",
+                     help="[robot] and [estimate] tables: the robot and the filter's noise keys")
     return parser
 
 
@@ -89,6 +173,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "model":
             return _model(args)
+        if args.command == "sweep":
+            return _sweep(args)
+        if args.command == "estimate":
+            return _estimate(args)
     except ValueError as error:  # invalid robot parameters or shapes: one clear line
         print(f"contforce: {error}", file=sys.stderr)
         return 2

@@ -20,10 +20,14 @@ from jaxtyping import Array, ArrayLike, Float
 from .._linalg import psd_solve, symmetrize
 
 
-def force_information(model, tau, F, Q) -> Float[Array, "2 2"]:
-    """The Fisher information on F from one measurement, τ marginalised (SI, 1/N²)."""
+def force_information(model, tau, F, Q, *, solver=None) -> Float[Array, "2 2"]:
+    """The Fisher information on F from one measurement, τ marginalised (SI, 1/N²).
+
+    `solver`: the model's `ShootingSolver` (default: reverse-mode capable, so the
+    information can be differentiated with `jax.grad`)."""
     n = model.num_tendons
-    _, J, C, _ = model.linearize(jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float))
+    kwargs = {} if solver is None else {"solver": solver}
+    _, J, C, _ = model.linearize(jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float), **kwargs)
     A = jnp.block([[J, C], [jnp.eye(n), jnp.zeros((n, 2))]])
     info = A.T @ psd_solve(jnp.asarray(Q, dtype=float), A)
     I_tt, I_tF, I_FF = info[:n, :n], info[:n, n:], info[n:, n:]

@@ -13,13 +13,15 @@ def true_measurements(robot: PlanarTendonRobot, scenario: Scenario):
     return jnp.concatenate([sol.tip_pose, scenario.tau], axis=1), sol.converged
 
 
-def simulate_measurements(key, z_true, Q, num_average: int = 1):
+def simulate_measurements(key, z_true, Q, num_average=1):
     """Draw noisy measurements: at each step the mean of `num_average` independent
-    samples of z_true + v, v ~ N(0, Q) (so the noise covariance is Q/num_average).
+    samples of z_true + v, v ~ N(0, Q).
 
+    The mean of N independent N(0, Q) samples is exactly N(0, Q/N), so it is drawn
+    as one Gaussian with that covariance: the same distribution at a fraction of the
+    cost, and `num_average` may be a traced value (one compilation for every N).
     `key` is a `jax.random` key; the draw is a pure function of it."""
     T, m = z_true.shape
-    L = jnp.linalg.cholesky(Q)
-    normals = jax.random.normal(key, (T, num_average, m), dtype=z_true.dtype)
-    noise = jnp.mean(normals @ L.T, axis=1)
-    return z_true + noise
+    L = jnp.linalg.cholesky(jnp.asarray(Q, dtype=z_true.dtype) / num_average)
+    normals = jax.random.normal(key, (T, m), dtype=z_true.dtype)
+    return z_true + normals @ L.T

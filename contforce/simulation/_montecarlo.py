@@ -81,7 +81,7 @@ def monte_carlo(
     parts = []
     for start in range(0, num_trials, batch_size):
         idx = jnp.arange(start, min(start + batch_size, num_trials))
-        parts.append(jax.device_get(_run_trials(filt, robot, z_true, Q_sensor, num_average, seed, idx)))
+        parts.append(jax.device_get(_run_trials(filt, robot, z_true, Q_sensor, jnp.asarray(num_average, dtype=float), seed, idx)))
     F_est = np.concatenate([p.F_mean for p in parts])
     F_cov = np.concatenate([p.F_cov for p in parts])
     ok = np.concatenate([p.ok for p in parts])

@@ -1,0 +1,162 @@
+"""Plotting on a matplotlib Axes: robots, uncertainty ellipses, filter runs.
+
+Every function draws on the `ax` it is given and returns the artists it made, so
+users compose their own figures. Lengths are drawn in mm and forces in mN (the
+library itself is SI). One style for every figure contforce writes:
+
+    import matplotlib.pyplot as plt, contforce as cf, contforce.plot as cfp
+    fig, ax = plt.subplots()
+    cfp.plot_robot(ax, cf.PlanarTendonRobot(), tau=[12e-3, 6e-3])
+    p, S = cf.pose_from_actuation_uncertainty(robot, tau, 1e-6 * jnp.eye(2))
+    cfp.plot_ellipse(ax, S, center=p[:2], k=3)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+#: Colours: the paper draws tip-position ellipses in blue and force ellipses in red.
+ROBOT_COLOR = "0.15"
+POSE_COLOR = "tab:blue"
+FORCE_COLOR = "tab:red"
+TRUTH_COLOR = "0.2"
+STYLE = {
+    "figure.dpi": 110,
+    "savefig.dpi": 130,
+    "font.size": 9,
+    "axes.titlesize": 10,
+    "axes.labelsize": 9,
+    "legend.fontsize": 8,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+}
+
+
+def figure(*args, **kwargs):
+    """`plt.subplots(*args, **kwargs)` under contforce's style."""
+    import matplotlib.pyplot as plt
+
+    with plt.rc_context(STYLE):
+        return plt.subplots(*args, **kwargs)
+
+
+def _mm(a):
+    return np.asarray(a, dtype=float) * 1e3
+
+
+def backbone(robot, tau, F=(0.0, 0.0), *, num_points: int = 40) -> np.ndarray:
+    """The backbone's points (K, 2) in m at actuation τ and tip force F."""
+    import jax.numpy as jnp
+
+    from .mechanics import solve_rod
+
+    sol = solve_rod(robot, jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float),
+                    curve_points=num_points, throw=True)
+    return np.asarray(sol.curve[:, :2])
+
+
+def plot_robot(ax, robot, tau, F=(0.0, 0.0), *, color=ROBOT_COLOR, label=None, base=True, **kwargs):
+    """Draw the backbone at (τ, F), in mm; returns the Line2D (and the base marker)."""
+    pts = _mm(backbone(robot, tau, F))
+    kwargs.setdefault("lw", 1.6)
+    (line,) = ax.plot(pts[:, 0], pts[:, 1], color=color, label=label, **kwargs)
+    artists = [line]
+    if base:
+        artists.append(ax.plot([0], [0], marker="s", color="0.3", ms=5, ls="none")[0])
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    return artists
+
+
+def plot_ellipse(ax, cov, center=(0.0, 0.0), *, k: float = 1.0, scale: float = 1e3,
+                 color=POSE_COLOR, label=None, **kwargs):
+    """Draw the kσ ellipse of a covariance (its leading 2×2 block) around `center`.
+    `scale` converts units for drawing (1e3: m → mm or N → mN). Returns the Line2D."""
+    from .analysis import ellipse
+
+    _, _, pts = ellipse(np.asarray(cov, dtype=float), k=k, center=np.asarray(center, dtype=float)[:2],
+                        num_points=120)
+    pts = np.asarray(pts) * scale
+    kwargs.setdefault("lw", 1.0)
+    (line,) = ax.plot(pts[:, 0], pts[:, 1], color=color, label=label, **kwargs)
+    return line
+
+
+def plot_force_arrow(ax, tip, F, *, force_scale: float = 1.0, color=TRUTH_COLOR, label=None, **kwargs):
+    """Draw the force F (N) as an arrow from `tip` (m): 1 mN of force is drawn as
+    `force_scale` mm. Returns the FancyArrow."""
+    tip, F = _mm(tip)[:2], _mm(F) * force_scale
+    kwargs.setdefault("width", 0.35)
+    kwargs.setdefault("head_width", 2.5)
+    kwargs.setdefault("length_includes_head", True)
+    return ax.arrow(tip[0], tip[1], F[0], F[1], color=color, label=label, **kwargs)
+
+
+def plot_error_bands(ax, errors, *, steps=None, crlb=None, color=FORCE_COLOR, label="|error|"):
+    """Percentile bands of the force error norm over trials.
+
+    `errors` (N, T) error norms in N (or (N, T, 2) errors). Draws the 5–95 % and
+    25–75 % bands, the median and the RMSE, in mN, and the Cramér–Rao level `crlb`
+    (N) if given. Returns the artists."""
+    e = np.asarray(errors, dtype=float)
+    if e.ndim == 3:
+        e = np.linalg.norm(e, axis=-1)
+    t = np.arange(e.shape[1]) if steps is None else np.asarray(steps)
+    p5, p25, p50, p75, p95 = np.nanpercentile(e * 1e3, [5, 25, 50, 75, 95], axis=0)
+    rmse = np.sqrt(np.nanmean((e * 1e3) ** 2, axis=0))
+    arts = [
+        ax.fill_between(t, p5, p95, color=color, alpha=0.15, lw=0, label="5–95 %"),
+        ax.fill_between(t, p25, p75, color=color, alpha=0.3, lw=0, label="25–75 %"),
+        ax.plot(t, p50, color=color, lw=1.2, label=f"median {label}")[0],
+        ax.plot(t, rmse, color="k", lw=1.0, ls="--", label="RMSE")[0],
+    ]
+    if crlb is not None:
+        arts.append(ax.axhline(float(crlb) * 1e3, color="tab:green", lw=1.0, ls=":", label="CRLB (final force)"))
+    ax.set_xlabel("step")
+    ax.set_ylabel("force error (mN)")
+    ax.set_ylim(bottom=0)
+    return arts
+
+
+def plot_force_estimates(ax, F_est, F_cov=None, F_true=None, *, steps=None, k: float = 1.0):
+    """One filter run: Fx and Fy estimates (T, 2) with ±kσ bands from F_cov (T, 2, 2)
+    and the true force (T, 2), all in N, drawn in mN. Returns the artists."""
+    F_est = np.asarray(F_est, dtype=float)
+    t = np.arange(len(F_est)) if steps is None else np.asarray(steps)
+    arts = []
+    for i, (name, color) in enumerate((("Fx", "tab:orange"), ("Fy", "tab:purple"))):
+        arts.append(ax.plot(t, F_est[:, i] * 1e3, color=color, lw=1.2, label=f"{name} estimate")[0])
+        if F_cov is not None:
+            sd = np.sqrt(np.asarray(F_cov, dtype=float)[:, i, i]) * 1e3
+            arts.append(ax.fill_between(t, F_est[:, i] * 1e3 - k * sd, F_est[:, i] * 1e3 + k * sd,
+                                        color=color, alpha=0.2, lw=0, label=f"±{k:g}σ"))
+        if F_true is not None:
+            arts.append(ax.plot(t, np.asarray(F_true)[:, i] * 1e3, color=color, lw=1.0, ls="--",
+                                label=f"true {name}")[0])
+    ax.set_xlabel("step")
+    ax.set_ylabel("force (mN)")
+    return arts
+
+
+def plot_force_error_sigma(ax, F_est, F_cov, F_true, *, steps=None, k: Sequence[float] = (1.0, 3.0)):
+    """One filter run's error per axis (mN) with the filter's own ±σ and ±3σ bands:
+    whether the reported uncertainty covers the error. Returns the artists."""
+    e = (np.asarray(F_est) - np.asarray(F_true)) * 1e3
+    sd = np.sqrt(np.stack([np.asarray(F_cov)[:, 0, 0], np.asarray(F_cov)[:, 1, 1]], axis=-1)) * 1e3
+    t = np.arange(len(e)) if steps is None else np.asarray(steps)
+    arts = []
+    for i, (name, color) in enumerate((("Fx", "tab:orange"), ("Fy", "tab:purple"))):
+        for kk in sorted(k, reverse=True):
+            arts.append(ax.fill_between(t, -kk * sd[:, i], kk * sd[:, i], color=color,
+                                        alpha=0.12 if kk > 1 else 0.22, lw=0,
+                                        label=f"±{kk:g}σ {name}"))
+        arts.append(ax.plot(t, e[:, i], color=color, lw=1.1, label=f"{name} error")[0])
+    ax.axhline(0.0, color="0.5", lw=0.6)
+    ax.set_xlabel("step")
+    ax.set_ylabel("force error (mN)")
+    return arts

@@ -1,0 +1,11 @@
+"""Monte Carlo sweeps from a TOML config: `contforce sweep` and its Python API."""
+
+from ._config import (
+    CASE_KEYS as CASE_KEYS,
+    ConfigError as ConfigError,
+    SweepConfig as SweepConfig,
+    default_config_text as default_config_text,
+    load_config as load_config,
+    parse_config as parse_config,
+)
+from ._run import run_sweep as run_sweep

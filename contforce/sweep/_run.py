@@ -1,0 +1,269 @@
+r"""Running a sweep: chunks of trials, sharded over every JAX device, resumable.
+
+Determinism. Trial i of every configuration draws its noise from
+`fold_in(PRNGKey(seed), i)` (common random numbers across configurations). Trials
+are computed in compiled calls of a fixed `device_batch` trials per device, whatever
+`chunk_trials` and the number of devices, so every trial's numbers are the same bits
+in any run; the summary is reduced from the stored per-trial results in fixed blocks
+of trials, so `summary.csv` is byte-identical across chunk sizes and device counts.
+
+Multi-device. The trial axis of each call is sharded over a 1-D `jax.sharding.Mesh`
+of all devices (`jax.devices()`), so one command uses every GPU of a machine. On
+several hosts, call `jax.distributed.initialize()` first (see the README): the mesh
+then spans every process's devices and each process computes its shard.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ._config import (
+    ConfigError,
+    SweepConfig,
+    build_filter,
+    build_robot,
+    case_scenario,
+    sensor_covariance,
+)
+from ._store import SweepStore, atomic_write
+
+#: Trials per block when reducing the stored results to the summary (fixed, so the
+#: summary does not depend on chunk size).
+SUMMARY_BLOCK = 4096
+
+SUMMARY_METRICS = (
+    "final_force_rmse_mN",
+    "final_force_crlb_mN",
+    "rmse_to_crlb",
+    "mean_force_rmse_mN",
+    "final_nees",
+    "nees_lower_95",
+    "nees_upper_95",
+    "fraction_steps_nees_in_bounds",
+    "final_coverage_1sigma",
+    "final_coverage_3sigma",
+    "median_time_to_converge",
+    "fraction_converged",
+    "solver_failures",
+)
+
+
+class Prepared:
+    """What the work needs for each configuration, built (and validated) up front."""
+
+    def __init__(self, config: SweepConfig):
+        import equinox as eqx
+        import jax
+        import jax.numpy as jnp
+
+        from ..analysis import force_information
+        from ..estimation import FORWARD_ONLY_SOLVER
+        from ..simulation import true_measurements
+
+        measure = eqx.filter_jit(true_measurements)
+        # the information of each step about the final (static) force; summed below
+        informations = eqx.filter_jit(
+            lambda robot, taus, F, Q: jax.vmap(lambda t: force_information(robot, t, F, Q, solver=FORWARD_ONLY_SOLVER))(taus))
+
+        self.config = config
+        self.robot = build_robot(config)
+        n = self.robot.num_tendons
+        self.items = []
+        for case in config.cases:
+            scenario = case_scenario(config, case, n)
+            Q = sensor_covariance(case, n)
+            average = case.params["average"]
+            z_true, ok = measure(self.robot, scenario)
+            ok = np.asarray(ok)
+            if not ok.all():
+                raise ConfigError(f"case {case.name!r}: the model does not solve the scenario at step "
+                                  f"{int(np.argmin(ok))} (load too large?)")
+            F = np.asarray(scenario.F)
+            changes = np.nonzero(np.any(F[1:] != F[:-1], axis=1))[0]
+            static_from = int(changes[-1] + 1) if changes.size else 0
+            info = np.asarray(informations(self.robot, scenario.tau, scenario.F[-1], jnp.asarray(Q / average)))
+            crlb = np.linalg.inv(info[static_from:].sum(axis=0))
+            self.items.append(dict(
+                case=case, scenario=scenario, z_true=z_true, Q=Q, average=average,
+                filter=build_filter(case, Q / average),
+                crlb=float(np.sqrt(np.trace(crlb))),
+            ))
+
+
+def _trial_function():
+    import equinox as eqx
+    import jax
+
+    from ..estimation import run_filter
+    from ..simulation import simulate_measurements
+
+    @eqx.filter_jit
+    def trials(filt, robot, z_true, Q, num_average, seed, indices):
+        base = jax.random.PRNGKey(seed)
+
+        def one(i):
+            zs = simulate_measurements(jax.random.fold_in(base, i), z_true, Q, num_average)
+            step = run_filter(filt, robot, zs)
+            return step.F_mean, step.F_cov, step.ok
+
+        return jax.vmap(one)(indices)
+
+    return trials
+
+
+def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = None,
+              echo=print) -> list[dict]:
+    """Run (or resume) the sweep into `out`; returns the summary rows.
+
+    Validation happens before anything is written: the config (already parsed), DIR
+    (a different sweep there is refused), and every configuration's robot, scenario
+    and filter."""
+    import jax
+    import jax.numpy as jnp
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    from tqdm.auto import tqdm
+
+    out = Path(out)
+    prepared = Prepared(config)
+    store = SweepStore(out, config, [it["scenario"].num_steps for it in prepared.items],
+                       [np.asarray(it["scenario"].F) for it in prepared.items])
+    store.check_compatible()  # refuse before any work, touching nothing
+    store.create_or_open()
+
+    devices = jax.devices()
+    mesh = Mesh(np.asarray(devices), ("trials",))
+    sharding = NamedSharding(mesh, PartitionSpec("trials"))
+    per_call = config.sweep["device_batch"] * len(devices)
+    seed = config.sweep["seed"]
+    trials_fn = _trial_function()
+
+    echo(f"contforce sweep: {len(prepared.items)} configuration(s) x {store.num_trials} trials on "
+         f"{len(devices)} {devices[0].platform} device(s)")
+    todo = [(c, k) for c in range(len(prepared.items)) for k in range(store.num_chunks)
+            if not store.is_done(c, k)]
+    total = store.num_trials * len(prepared.items)
+    done = total - sum(np.subtract(*store.chunk_range(k)[::-1]) for _, k in todo)
+    bar = tqdm(total=total, initial=done, unit="trial", disable=None if progress is None else not progress,
+               dynamic_ncols=True, desc="sweep")
+    with bar:
+        for c, k in todo:
+            item = prepared.items[c]
+            bar.set_description(item["case"].name)
+            t0, t1 = store.chunk_range(k)
+            parts = []
+            for start in range(t0, t1, per_call):
+                idx = jax.device_put(np.arange(start, start + per_call), sharding)
+                res = trials_fn(item["filter"], prepared.robot, item["z_true"], jnp.asarray(item["Q"]),
+                                jnp.asarray(float(item["average"])), seed, idx)
+                res = jax.device_get(res)
+                take = min(per_call, t1 - start)
+                parts.append([r[:take] for r in res])
+                bar.update(take)
+            F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
+            store.write_chunk(c, k, F_est, F_cov, ok)
+
+    rows = summarize_store(store, prepared)
+    write_summary(out / "summary.csv", rows)
+    from ._plots import plot_sweep
+
+    plot_sweep(store, prepared, rows, out / "plots")
+    echo(format_table(rows))
+    return rows
+
+
+def _chi2_2_quantiles():
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(0.682689492, 2)), float(chi2.ppf(0.997300204, 2))
+
+
+def summarize_store(store: SweepStore, prepared: Prepared) -> list[dict]:
+    """One summary row per configuration, reduced from the stored results in fixed
+    blocks of `SUMMARY_BLOCK` trials."""
+    from scipy.stats import chi2
+
+    q1, q3 = _chi2_2_quantiles()
+    rows = []
+    N = store.num_trials
+    for c, item in enumerate(prepared.items):
+        case = item["case"]
+        T = store.steps[c]
+        F_true = store.F_true[c]
+        threshold = case.params["converge_threshold_mN"] * 1e-3
+        sq = np.zeros(T)
+        nees = np.zeros(T)
+        in1 = np.zeros(T)
+        in3 = np.zeros(T)
+        count = np.zeros(T)
+        ttc = []
+        for b0 in range(0, N, SUMMARY_BLOCK):
+            F_est, F_cov, ok = store.read(c, b0, min(b0 + SUMMARY_BLOCK, N))
+            err = F_est - F_true[None]
+            e2 = np.sum(err**2, axis=-1)
+            safe = np.where(ok[..., None, None], F_cov, np.eye(2))
+            m2 = np.einsum("ntI,ntIJ,ntJ->nt", err, np.linalg.inv(safe), err)
+            sq += np.where(ok, e2, 0.0).sum(axis=0)
+            nees += np.where(ok, m2, 0.0).sum(axis=0)
+            in1 += (ok & (m2 <= q1)).sum(axis=0)
+            in3 += (ok & (m2 <= q3)).sum(axis=0)
+            count += ok.sum(axis=0)
+            small = np.where(ok, np.sqrt(e2) < threshold, False)
+            tail = np.flip(np.cumprod(np.flip(small, axis=1), axis=1), axis=1).astype(bool)
+            ttc.append(np.where(tail.any(axis=1), np.argmax(tail, axis=1), -1))
+        ttc = np.concatenate(ttc)
+        cnt = np.maximum(count, 1)
+        rmse = np.sqrt(sq / cnt)
+        mean_nees = nees / cnt
+        lo, hi = chi2.ppf([0.025, 0.975], 2 * N) / N
+        converged = ttc[ttc >= 0]
+        final_rmse = float(rmse[-1]) * 1e3
+        crlb = item["crlb"] * 1e3
+        row = {"name": case.name, "trials": N, "steps": T, **case.params, "seed": store.config.sweep["seed"]}
+        row.update(
+            final_force_rmse_mN=final_rmse,
+            final_force_crlb_mN=crlb,
+            rmse_to_crlb=final_rmse / crlb,
+            mean_force_rmse_mN=float(np.mean(rmse)) * 1e3,
+            final_nees=float(mean_nees[-1]),
+            nees_lower_95=float(lo),
+            nees_upper_95=float(hi),
+            fraction_steps_nees_in_bounds=float(np.mean((mean_nees >= lo) & (mean_nees <= hi))),
+            final_coverage_1sigma=float(in1[-1] / cnt[-1]),
+            final_coverage_3sigma=float(in3[-1] / cnt[-1]),
+            median_time_to_converge=float(np.median(converged)) if converged.size else math.nan,
+            fraction_converged=float(converged.size / N),
+            solver_failures=int(N * T - count.sum()),
+        )
+        rows.append(row)
+    return rows
+
+
+def _cell(v) -> str:
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def write_summary(path: Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    columns = list(rows[0])
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow([_cell(row[k]) for k in columns])
+    atomic_write(path, buf.getvalue())
+
+
+def format_table(rows: list[dict]) -> str:
+    head = ("name", "filter", "trials", "final RMSE mN", "CRLB mN", "ratio", "NEES", "3σ cov", "failures")
+    body = [(r["name"], r["filter"], str(r["trials"]), f"{r['final_force_rmse_mN']:.2f}",
+             f"{r['final_force_crlb_mN']:.2f}", f"{r['rmse_to_crlb']:.2f}", f"{r['final_nees']:.2f}",
+             f"{r['final_coverage_3sigma']:.3f}", str(r["solver_failures"])) for r in rows]
+    widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
+    line = lambda cells: "  ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+    return "\n".join([line(head), line(["-" * w for w in widths]), *(line(b) for b in body)])

@@ -1,0 +1,237 @@
+"""`contforce sweep` and `contforce estimate`, run as a user would: the real console
+script in a subprocess."""
+
+import csv
+import glob
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).parent
+SMALL = (HERE / "data" / "small.toml").read_text()
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    """The subprocesses share a JAX compilation cache (only to save compile time)."""
+    cache = tmp_path_factory.mktemp("jax-cache")
+    return dict(os.environ, PYTHONPATH=str(HERE.parent), JAX_COMPILATION_CACHE_DIR=str(cache))
+
+
+def contforce(*args, env, timeout=600, extra_env=None):
+    return subprocess.run([sys.executable, "-m", "contforce.cli", *map(str, args)], capture_output=True,
+                          text=True, env={**env, **(extra_env or {})}, timeout=timeout)
+
+
+def read_summary(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_default_sweep_runs_the_four_paper_cases(tmp_path, env):
+    out = tmp_path / "paper"
+    res = contforce("sweep", "--out", out, "--trials", 6, env=env)
+    assert res.returncode == 0, res.stderr
+    rows = read_summary(out / "summary.csv")
+    assert [r["name"] for r in rows] == ["fig5", "fig6", "fig7", "fig8"]
+    for col in ("name", "trials", "steps", "final_force_rmse_mN", "solver_failures", "final_nees",
+                "final_coverage_3sigma", "median_time_to_converge", "average", "filter", "scenario"):
+        assert col in rows[0]
+    assert [r["average"] for r in rows] == ["1", "10", "1", "100"]
+    assert [r["scenario"] for r in rows] == ["test1", "test1", "test2", "test2"]
+    assert all(r["trials"] == "6" and r["steps"] == "100" and r["solver_failures"] == "0" for r in rows)
+    # the printed table, and the paper's qualitative claim for test 2 (better sensor converges)
+    assert "fig8" in res.stdout and "final RMSE" in res.stdout
+    assert float(rows[3]["final_force_rmse_mN"]) < 0.5 * float(rows[2]["final_force_rmse_mN"])
+    # the labelled store opens in one line and agrees with the summary
+    import xarray as xr
+
+    ds = xr.open_zarr(out / "results.zarr")
+    assert ds.F_est.dims == ("config", "trial", "step", "component")
+    err = ds.F_est.sel(config="fig8").values[:, -1] - ds.F_true.sel(config="fig8").values[-1]
+    rmse = np.sqrt(np.mean(np.sum(err**2, axis=-1))) * 1e3
+    assert rmse == pytest.approx(float(rows[3]["final_force_rmse_mN"]), rel=1e-12)
+    assert (out / "config.json").exists() and (out / "config.toml").exists()
+    for name in ("fig5", "fig6", "fig7", "fig8"):
+        assert (out / "plots" / f"error_{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_grid_config_expands_into_configurations(tmp_path, env):
+    cfg = tmp_path / "grid.toml"
+    cfg.write_text(SMALL.replace('filter = "paper"', 'filter = "paper"\nposition_sigma_mm = [0.5, 2.0]'))
+    out = tmp_path / "grid"
+    res = contforce("sweep", cfg, "--out", out, "--trials", 8, env=env)
+    assert res.returncode == 0, res.stderr
+    rows = read_summary(out / "summary.csv")
+    assert [r["name"] for r in rows] == [
+        "short[average=1,position_sigma_mm=0.5]", "short[average=1,position_sigma_mm=2.0]",
+        "short[average=4,position_sigma_mm=0.5]", "short[average=4,position_sigma_mm=2.0]"]
+    assert [(r["average"], r["position_sigma_mm"]) for r in rows] == [
+        ("1", "0.5"), ("1", "2.0"), ("4", "0.5"), ("4", "2.0")]
+    assert all(r["steps"] == "30" and r["trials"] == "8" for r in rows)
+    # a noisier position sensor gives a larger final error (common random numbers)
+    assert float(rows[1]["final_force_rmse_mN"]) > float(rows[0]["final_force_rmse_mN"])
+
+
+BAD_CONFIGS = [
+    ("[sweep]\ntrails = 3\n", "trails"),
+    ("[sweep]\ntrials = -3\n[[case]]\nname='a'\n", "sweep.trials"),
+    ("[sweep]\ntrials = 'many'\n[[case]]\nname='a'\n", "sweep.trials"),
+    ("[[case]]\nname='a'\naverage = 0\n", "average"),
+    ("[[case]]\nname='a'\nfilter = 'kalman'\n", "filter"),
+    ("[[case]]\nname='a'\nposition_sigma_mm = -1.0\n", "position_sigma_mm"),
+    ("[[case]]\nname='a'\nSigma_F = [[1.0, 2.0], [2.0, 1.0]]\n", "Sigma_F"),
+    ("[[case]]\nname='a'\nsensor_covariance = [[1.0, 0.0], [0.0, 1.0]]\n", "sensor_covariance"),
+    ("[robot]\nlength = -0.1\n[[case]]\nname='a'\n", "length"),
+    ("[[case]]\nname='a'\nscenario = 'nowhere'\n", "nowhere"),
+    ("[[case]]\nname = 'a'\nsenario = 'test1'\n", "senario"),
+    ("this is = not [toml\n", "TOML"),
+]
+
+
+@pytest.mark.parametrize("text, key", BAD_CONFIGS)
+def test_bad_config_exits_2_naming_the_key_and_leaves_dir_untouched(tmp_path, env, text, key):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    res = contforce("sweep", cfg, "--out", out, env=env)
+    assert res.returncode == 2
+    assert key in res.stderr and res.stderr.count("\n") == 1, res.stderr
+    assert sorted(os.listdir(out)) == ["keep.txt"] and (out / "keep.txt").read_text() == "mine"
+
+
+def test_unreadable_config_and_bad_override(tmp_path, env):
+    res = contforce("sweep", tmp_path / "missing.toml", "--out", tmp_path / "o", env=env)
+    assert res.returncode == 2 and "missing.toml" in res.stderr
+    res = contforce("sweep", "--out", tmp_path / "o", "--trials", 0, env=env)
+    assert res.returncode == 2 and "--trials" in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def _kill_after_first_chunk(args, out, env):
+    proc = subprocess.Popen([sys.executable, "-m", "contforce.cli", *map(str, args)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 500
+    while not glob.glob(str(out / ".progress" / "*.done")):
+        assert proc.poll() is None and time.time() < deadline, "the sweep ended before a chunk was written"
+        time.sleep(0.005)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, env):
+    """A run killed with SIGKILL after its first chunk and resumed (chunks of 20, one
+    device) and an uninterrupted run on 4 forced host devices (chunks of 32) give
+    byte-identical summaries and identical stored results."""
+    import xarray as xr
+
+    big = SMALL.replace("trials = 90", "trials = 400")
+    cfg32, cfg20 = tmp_path / "c32.toml", tmp_path / "c20.toml"
+    cfg32.write_text(big)
+    cfg20.write_text(big.replace("chunk_trials = 32", "chunk_trials = 20"))
+
+    resumed = tmp_path / "resumed"
+    _kill_after_first_chunk(["sweep", cfg20, "--out", resumed], resumed, env)
+    done = len(glob.glob(str(resumed / ".progress" / "*.done")))
+    assert 1 <= done < 2 * 20 and not (resumed / "summary.csv").exists()
+    res = contforce("sweep", cfg20, "--out", resumed, env=env)
+    assert res.returncode == 0, res.stderr
+    assert len(glob.glob(str(resumed / ".progress" / "*.done"))) == 2 * 20
+
+    four = tmp_path / "four"
+    res = contforce("sweep", cfg32, "--out", four, env=env,
+                    extra_env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
+    assert res.returncode == 0, res.stderr
+    assert "on 4 cpu device(s)" in res.stdout
+
+    summary = (four / "summary.csv").read_bytes()
+    assert (resumed / "summary.csv").read_bytes() == summary
+    a, b = (xr.open_zarr(d / "results.zarr") for d in (resumed, four))
+    for name in ("F_est", "F_cov", "ok"):
+        np.testing.assert_array_equal(a[name].values, b[name].values)
+    ref = four
+
+    # a different config pointed at the same DIR is refused, and nothing is changed
+    before = sorted(p.name for p in (ref / ".progress").iterdir())
+    res = contforce("sweep", cfg20, "--out", ref, env=env)
+    assert res.returncode == 2 and "different config" in res.stderr
+    assert (ref / "summary.csv").read_bytes() == summary
+    assert sorted(p.name for p in (ref / ".progress").iterdir()) == before
+
+
+def _write_log(path, rows, header="t,x,y,theta,tau1,tau2"):
+    path.write_text(header + "\n" + "".join(",".join(map(str, r)) + "\n" for r in rows))
+
+
+@pytest.fixture(scope="module")
+def simulated_log(tmp_path_factory):
+    """A log of paper test 2 with the 100-average sensor (what an experimenter records)."""
+    import jax
+    import jax.numpy as jnp
+
+    import contforce as cf
+
+    robot = cf.PlanarTendonRobot()
+    scenario = cf.paper_test2()
+    z_true, _ = cf.true_measurements(robot, scenario)
+    Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
+    z = np.asarray(cf.simulate_measurements(jax.random.PRNGKey(7), z_true, jnp.asarray(Q), 100))
+    path = tmp_path_factory.mktemp("log") / "log.csv"
+    _write_log(path, [[round(0.05 * i, 2), *r.tolist()] for i, r in enumerate(z)])
+    # the same filter in Python, as the oracle
+    steps = cf.run_filter(cf.RecursiveEKF(jnp.asarray(Q / 100), jnp.eye(2) * 0.5e-3**2, jnp.eye(2) * 2e-3**2),
+                          robot, jnp.asarray(z))
+    return path, np.asarray(steps.F_mean), np.asarray(steps.F_cov)
+
+
+def test_estimate_from_a_log(tmp_path, env, simulated_log):
+    log, F_mean, F_cov = simulated_log
+    cfg = tmp_path / "est.toml"
+    cfg.write_text("[estimate]\naverage = 100\nfilter = 'paper'\n")
+    out = tmp_path / "est"
+    res = contforce("estimate", log, "--out", out, "--filter", "recursive", "--config", cfg, env=env)
+    assert res.returncode == 0, res.stderr
+    rows = read_summary(out / "estimates.csv")
+    assert len(rows) == 100 and rows[3]["t"] == "0.15"
+    est = np.array([[float(r["Fx"]), float(r["Fy"])] for r in rows])
+    np.testing.assert_allclose(est, F_mean, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose([float(r["var_Fy"]) for r in rows], F_cov[:, 1, 1], rtol=1e-9)
+    assert all(r["ok"] == "1" for r in rows)
+    # test 2 with the better sensor: the final estimate is near the true 100 mN per axis
+    assert np.all(np.abs(est[-1] - 0.1) < 0.03)
+    assert (out / "estimates.png").read_bytes()[:4] == b"\x89PNG"
+
+
+BAD_LOGS = [
+    ("t,x,y,theta,tau1", [[0, 1, 2, 3, 4]], "tau2"),
+    ("t,x,y,theta,tau1,tau2", [[0, 0.2, 0.1, 0.5, 0.01, 0.005], [1, 0.2, "abc", 0.5, 0.01, 0.005]],
+     "line 3, column 'y'"),
+    ("t,x,y,theta,tau1,tau2", [[0, 0.2, 0.1, 0.5, 0.01, 0.005], [1, "nan", 0.1, 0.5, 0.01, 0.005]],
+     "line 3, column 'x'"),
+    ("t,x,y,theta,tau1,tau2", [[0, 0.2, 0.1, 0.5, 0.01, 0.005], [1, 0.2, 0.1, 0.5, 0.01, 0.005],
+                               [0.5, 0.2, 0.1, 0.5, 0.01, 0.005]], "line 4"),
+    ("t,x,y,theta,tau1,tau2", [], "no data rows"),
+]
+
+
+@pytest.mark.parametrize("header, rows, message", BAD_LOGS)
+def test_bad_logs_are_reported_with_the_line(tmp_path, env, header, rows, message):
+    log = tmp_path / "bad.csv"
+    _write_log(log, rows, header)
+    res = contforce("estimate", log, "--out", tmp_path / "o", env=env)
+    assert res.returncode == 2
+    assert message in res.stderr and res.stderr.count("\n") == 1, res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_estimate_bad_filter_name(tmp_path, env, simulated_log):
+    res = contforce("estimate", simulated_log[0], "--out", tmp_path / "o", "--filter", "kalman", env=env)
+    assert res.returncode == 2 and "--filter" in res.stderr and "kalman" in res.stderr
