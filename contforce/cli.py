@@ -3,6 +3,7 @@
     contforce [model] [--tau T1 T2 ...] [--force FX FY] [--moment M]
     contforce sweep [CONFIG.toml] --out DIR [--trials N] [--seed S]
     contforce estimate LOG.csv --out DIR [--filter NAME] [--config CONFIG.toml]
+    contforce sensors [CONFIG.toml] --out DIR
 
 `model` (the default) solves the paper's robot at the given actuation and tip load
 and prints the tip pose, J = ∂p/∂τ, C = ∂p/∂F and their singular values (the
@@ -118,6 +119,26 @@ def _estimate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sensors(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .sensor_study import parse_sensor_config, run_sensor_study
+    from .sweep._config import ConfigError
+
+    text = None
+    if args.config is not None:
+        try:
+            text = Path(args.config).read_text()
+        except (OSError, UnicodeDecodeError) as error:
+            raise ConfigError(f"cannot read config {args.config!r}: "
+                              f"{getattr(error, 'strerror', None) or error}") from None
+    config = parse_sensor_config(text, source=args.config or "")
+    run_sensor_study(config, args.out)
+    print(f"contforce: wrote {args.out}/ (sensitivities.csv, bound_map.csv, allocation.csv, "
+          "directions.csv and plots)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="contforce",
@@ -150,6 +171,15 @@ def build_parser() -> argparse.ArgumentParser:
                      "filter in the config, else paper)")
     est.add_argument("--config", default=None, metavar="CONFIG.toml",
                      help="[robot] and [estimate] tables: the robot and the filter's noise keys")
+
+    sen = sub.add_parser(
+        "sensors", help="sensor-accuracy study: sensitivities, required accuracy, budget allocation",
+        description="How accurate must the sensors be? Gradients of the Cramér–Rao bound and of a "
+        "filter's Monte Carlo RMSE with respect to every sensor, the required pose accuracy over the "
+        "workspace, and the optimal split of a sensor budget (default: the paper's robot and Q).")
+    sen.add_argument("config", nargs="?", default=None, metavar="CONFIG.toml",
+                     help="[robot] and [sensors] tables (default: the paper's robot and Q)")
+    sen.add_argument("--out", required=True, metavar="DIR", help="output folder")
     return parser
 
 
@@ -177,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
             return _sweep(args)
         if args.command == "estimate":
             return _estimate(args)
+        if args.command == "sensors":
+            return _sensors(args)
     except ValueError as error:  # invalid robot parameters or shapes: one clear line
         print(f"contforce: {error}", file=sys.stderr)
         return 2

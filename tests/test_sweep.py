@@ -75,8 +75,10 @@ def test_grid_config_expands_into_configurations(tmp_path, env):
     assert [(r["average"], r["position_sigma_mm"]) for r in rows] == [
         ("1", "0.5"), ("1", "2.0"), ("4", "0.5"), ("4", "2.0")]
     assert all(r["steps"] == "30" and r["trials"] == "8" for r in rows)
-    # a noisier position sensor gives a larger final error (common random numbers)
-    assert float(rows[1]["final_force_rmse_mN"]) > float(rows[0]["final_force_rmse_mN"])
+    # a noisier position sensor raises the bound; averaging 4 measurements halves it
+    crlb = [float(r["final_force_crlb_mN"]) for r in rows]
+    assert crlb[1] > crlb[0] and crlb[3] > crlb[2]
+    assert crlb[2] == pytest.approx(crlb[0] / 2, rel=1e-9) and crlb[3] == pytest.approx(crlb[1] / 2, rel=1e-9)
 
 
 BAD_CONFIGS = [

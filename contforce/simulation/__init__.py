@@ -3,6 +3,7 @@
 from ._montecarlo import (
     MonteCarloResult as MonteCarloResult,
     monte_carlo as monte_carlo,
+    monte_carlo_rmse as monte_carlo_rmse,
     summarize as summarize,
 )
 from ._measurements import simulate_measurements as simulate_measurements, true_measurements as true_measurements

@@ -132,3 +132,28 @@ def summarize(error, F_cov, ok, converge_threshold=5e-3) -> dict:
         fraction_converged=float(converged.size / N),
         solver_failures=int((~valid).sum()),
     )
+
+
+def monte_carlo_rmse(robot, scenario: Scenario, make_filter, sigmas, *, num_trials: int, seed: int = 0,
+                     num_average=1, final_steps: int = 1):
+    r"""The force RMSE (N) of a filter over `num_trials` trials, as a differentiable
+    function of the sensor σ's (3+n,) (SI): trial i's noise is `sigmas/√num_average`
+    times standard normals drawn from `fold_in(PRNGKey(seed), i)` (common random
+    numbers: the same draws for every σ), and `make_filter(Q)` builds the filter,
+    told $Q = \mathrm{diag}(\sigma^2)/N$. The RMSE is over the last `final_steps`
+    steps. Differentiate it with `jax.jacfwd` (the filters' default solver supports
+    forward mode): which sensor improvement lowers a real filter's error most."""
+    sig = jnp.asarray(sigmas, dtype=float)
+    z_true, _ = true_measurements(robot, scenario)
+    T, m = z_true.shape
+    base = jax.random.PRNGKey(seed)
+    normals = jax.vmap(lambda i: jax.random.normal(jax.random.fold_in(base, i), (T, m)))(jnp.arange(num_trials))
+    scale = sig / jnp.sqrt(num_average)
+    filt = make_filter(jnp.diag(scale**2))
+    F_true = scenario.F
+
+    def one(n):
+        steps = run_filter(filt, robot, z_true + n * scale)
+        return jnp.sum((steps.F_mean[-final_steps:] - F_true[-final_steps:]) ** 2, axis=-1)
+
+    return jnp.sqrt(jnp.mean(jax.vmap(one)(normals)))

@@ -1,0 +1,170 @@
+"""Sensor-accuracy studies: the bound against NumPy, gradients against finite
+differences, the required-accuracy solve against its target, the allocation, and
+`contforce sensors` in a subprocess."""
+
+import csv
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+import pytest
+
+import contforce as cf
+
+ROBOT = cf.PlanarTendonRobot()
+TAU = jnp.array([12e-3, 6e-3])
+F = jnp.array([0.01, -0.02])
+SIG = jnp.array([1e-4, 1e-4, math.radians(0.1), 1e-4, 1e-4])
+
+
+def numpy_worst_sigma(J, C, sig):
+    A = np.block([[J, C], [np.eye(2), np.zeros((2, 2))]])
+    info = A.T @ np.diag(1 / np.asarray(sig) ** 2) @ A
+    B = np.linalg.inv(info)[2:, 2:]
+    return math.sqrt(np.linalg.eigvalsh(B)[-1]), np.linalg.eigh(B)
+
+
+def test_worst_sigma_and_directions_match_numpy():
+    J, C = (np.asarray(a) for a in ROBOT.jacobians(TAU, F))
+    ref, (vals, vecs) = numpy_worst_sigma(J, C, SIG)
+    assert float(cf.worst_force_sigma(ROBOT, TAU, F, SIG)) == pytest.approx(ref, rel=1e-9)
+    d = cf.sensable_directions(ROBOT, TAU, F, SIG)
+    np.testing.assert_allclose(np.asarray(d.sigma), np.sqrt(vals), rtol=1e-9)
+    assert abs(float(np.asarray(d.directions)[:, 1] @ vecs[:, 1])) == pytest.approx(1.0, abs=1e-9)
+    s = np.linalg.svd(C[:2], compute_uv=False)
+    np.testing.assert_allclose(np.asarray(d.compliance_singular_values), s, rtol=1e-12)
+    # and the bound is the worst direction of cf.force_crlb
+    B = np.asarray(cf.force_crlb(ROBOT, TAU, F, jnp.diag(SIG**2)))
+    assert math.sqrt(np.linalg.eigvalsh(B)[-1]) == pytest.approx(ref, rel=1e-9)
+
+
+def test_sensitivities_match_finite_differences():
+    sens = cf.bound_sensitivities(ROBOT, TAU, F, SIG)
+    f = lambda s: float(cf.worst_force_sigma(ROBOT, TAU, F, s))
+    for i in range(5):
+        h = 1e-6 * float(SIG[i])
+        fd = (f(SIG.at[i].add(h)) - f(SIG.at[i].add(-h))) / (2 * h)
+        assert float(sens.gradient[i]) == pytest.approx(fd, rel=1e-5)
+    assert float(jnp.sum(sens.elasticity)) == pytest.approx(1.0, abs=1e-9)  # homogeneous of degree 1
+
+
+def test_bound_gradients_in_tau_force_and_robot_parameters():
+    def g(tau, F, E):
+        robot = cf.PlanarTendonRobot(youngs_modulus=E)
+        return cf.worst_force_sigma(robot, tau, F, SIG)
+
+    grads = jax.grad(g, argnums=(0, 1, 2))(TAU, F, 210e9)
+    hs = (1e-7, 1e-7, 1e3)
+    for k, (arg, h) in enumerate(zip((TAU, F, 210e9), hs)):
+        arg = jnp.atleast_1d(jnp.asarray(arg, dtype=float))
+        for i in range(arg.shape[0]):
+            args = [TAU, F, 210e9]
+            up, dn = arg.at[i].add(h), arg.at[i].add(-h)
+            args_up, args_dn = list(args), list(args)
+            args_up[k] = up if k < 2 else up[0]
+            args_dn[k] = dn if k < 2 else dn[0]
+            fd = (float(g(*args_up)) - float(g(*args_dn))) / (2 * h)
+            ad = float(jnp.atleast_1d(grads[k])[i])
+            assert ad == pytest.approx(fd, rel=2e-4, abs=1e-12 * abs(fd) + 1e-14)
+
+
+def test_required_accuracy_meets_the_target():
+    target = 2e-3
+    r = cf.required_pose_scale(ROBOT, TAU, F, SIG, target)
+    assert bool(r.feasible) and r.result == optx.RESULTS.successful
+    k = float(r.scale)
+    assert 0 < k < 1  # the given sensor is not good enough for 2 mN
+    got = float(cf.worst_force_sigma(ROBOT, TAU, F, SIG.at[:3].multiply(k)))
+    assert got == pytest.approx(target, rel=1e-9)
+    assert float(cf.worst_force_sigma(ROBOT, TAU, F, SIG.at[:3].multiply(1.01 * k))) > target
+    # a target below what the actuator noise allows is reported infeasible
+    impossible = cf.required_pose_scale(ROBOT, TAU, F, SIG, 0.5 * float(r.limit))
+    assert not bool(impossible.feasible) and float(impossible.scale) == 0.0
+
+
+def test_bound_map_and_required_map_agree_with_single_calls():
+    grid = cf.workspace_grid(jnp.array([-10e-3, 0.0, 8e-3]), jnp.array([-4e-3, 0.0, 5e-3]))
+    bm = cf.bound_map(ROBOT, grid, F * 0, SIG)
+    for j in (0, 5, 8):
+        ref = float(cf.worst_force_sigma(ROBOT, grid[j], F * 0, SIG))
+        assert float(bm.worst_sigma[j]) == pytest.approx(ref, rel=1e-9)
+    assert np.isinf(float(bm.worst_sigma[4]))  # the straight robot cannot sense an axial force
+    rm = cf.required_pose_scale_map(bm, SIG, 1e-3)
+    for j in np.nonzero(np.asarray(rm.feasible) & np.isfinite(np.asarray(rm.scale)))[0]:
+        got = float(cf.worst_force_sigma(ROBOT, grid[j], F * 0, SIG.at[:3].multiply(float(rm.scale[j]))))
+        assert got == pytest.approx(1e-3, rel=1e-8)
+
+
+def test_allocation_keeps_the_budget_and_beats_every_nearby_split():
+    taus = jnp.array([[12e-3, 6e-3], [-6e-3, -3e-3]])
+    bm = cf.bound_map(ROBOT, taus, F * 0, SIG)
+    w = SIG**2  # every sensor costs 1 at its given σ
+    a = cf.allocate_budget(bm.J, bm.C, SIG, w)
+    assert a.result == optx.RESULTS.successful
+    assert float(cf.sensor_cost(a.sigmas, w)) == pytest.approx(float(cf.sensor_cost(SIG, w)), rel=1e-10)
+    assert float(a.objective) < float(a.baseline)
+
+    def mean_worst(sig):
+        return np.mean([float(cf.worst_force_sigma_from_jacobians(J, C, sig)) for J, C in zip(bm.J, bm.C)])
+
+    assert float(a.objective) == pytest.approx(mean_worst(a.sigmas), rel=1e-10)
+    rng = np.random.default_rng(0)
+    share = np.asarray(a.share)
+    for _ in range(10):  # any other split of the same budget is no better
+        other = np.clip(share * np.exp(0.05 * rng.standard_normal(5)), 1e-300, None)
+        other /= other.sum()
+        budget = float(cf.sensor_cost(SIG, w))
+        sig = jnp.sqrt(w / (budget * jnp.asarray(other)))
+        assert mean_worst(sig) >= float(a.objective) * (1 - 1e-9)
+
+
+def test_monte_carlo_rmse_gradient_matches_finite_differences():
+    """d(RMSE)/dσ through the filter and the solver, common random numbers."""
+    scenario = cf.paper_test2(num_steps=12)
+    sig = jnp.array([1e-3, 1e-3, math.radians(1.0), 1e-3, 1e-3])
+    make = lambda Q: cf.PaperEKF(Q, jnp.eye(2) * 1e-4)
+    f = jax.jit(lambda s: cf.monte_carlo_rmse(ROBOT, scenario, make, s, num_trials=8, num_average=100))
+    grad = jax.jit(jax.jacfwd(lambda s: cf.monte_carlo_rmse(ROBOT, scenario, make, s, num_trials=8,
+                                                             num_average=100)))(sig)
+    for i in range(5):
+        h = 1e-6 * float(sig[i])
+        fd = (float(f(sig.at[i].add(h))) - float(f(sig.at[i].add(-h)))) / (2 * h)
+        assert float(grad[i]) == pytest.approx(fd, rel=1e-4)
+
+
+HERE = Path(__file__).parent
+
+
+def _run(*args):
+    env = dict(os.environ, PYTHONPATH=str(HERE.parent))
+    return subprocess.run([sys.executable, "-m", "contforce.cli", *map(str, args)], capture_output=True,
+                          text=True, env=env, timeout=600)
+
+
+def test_sensors_command_writes_the_study(tmp_path):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text("[sensors]\nmc_trials = 0\ngrid_points = 7\ntarget_force_sigma_mN = 5.0\n")
+    out = tmp_path / "study"
+    res = _run("sensors", cfg, "--out", out)
+    assert res.returncode == 0, res.stderr
+    with open(out / "sensitivities.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["sensor"] for r in rows] == ["x", "y", "theta", "tau1", "tau2"]
+    assert sum(float(r["bound_elasticity"]) for r in rows) == pytest.approx(1.0, abs=1e-9)
+    with open(out / "bound_map.csv") as f:
+        grid = list(csv.DictReader(f))
+    assert len(grid) == 49
+    for name in ("bound_map.png", "sensitivities.png", "directions.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    assert "allocation.csv" in os.listdir(out) and "required" not in res.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[sensors]\ntarget_force_sigma_mN = -5\n")
+    res = _run("sensors", bad, "--out", tmp_path / "o")
+    assert res.returncode == 2 and "target_force_sigma_mN" in res.stderr and res.stderr.count("\n") == 1
+    assert not (tmp_path / "o").exists()
