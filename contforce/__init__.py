@@ -42,6 +42,7 @@ from .analysis import (
     ellipse as ellipse,
     force_crlb as force_crlb,
     force_information as force_information,
+    rms as rms,
     scenario_force_crlb as scenario_force_crlb,
     trajectory_force_crlb as trajectory_force_crlb,
     pose_from_actuation_uncertainty as pose_from_actuation_uncertainty,

@@ -4,6 +4,7 @@
     contforce sweep [CONFIG.toml] --out DIR [--trials N] [--seed S]
     contforce estimate LOG.csv --out DIR [--filter NAME] [--config CONFIG.toml]
     contforce sensors [CONFIG.toml] --out DIR
+    contforce figures --out DIR
 
 `model` (the default) solves the paper's robot at the given actuation and tip load
 and prints the tip pose, J = ∂p/∂τ, C = ∂p/∂F and their singular values (the
@@ -139,6 +140,20 @@ def _sensors(args: argparse.Namespace) -> int:
     return 0
 
 
+def _figures(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .figures import write_figures
+    from .sweep._config import ConfigError
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {str(out)!r} exists and is not a directory")
+    paths = write_figures(out, seed=args.seed)
+    print(f"contforce: wrote {', '.join(p.name for p in paths)} in {out}/")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="contforce",
@@ -180,6 +195,11 @@ def build_parser() -> argparse.ArgumentParser:
     sen.add_argument("config", nargs="?", default=None, metavar="CONFIG.toml",
                      help="[robot] and [sensors] tables (default: the paper's robot and Q)")
     sen.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+    fig = sub.add_parser("figures", help="regenerate the paper's Figs. 3-8 as PNGs",
+                         description="Write fig3.png ... fig8.png: the paper's figures, regenerated.")
+    fig.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    fig.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo runs (default 0)")
     return parser
 
 
@@ -209,6 +229,8 @@ def main(argv: list[str] | None = None) -> int:
             return _estimate(args)
         if args.command == "sensors":
             return _sensors(args)
+        if args.command == "figures":
+            return _figures(args)
     except ValueError as error:  # invalid robot parameters or shapes: one clear line
         print(f"contforce: {error}", file=sys.stderr)
         return 2

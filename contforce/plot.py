@@ -160,3 +160,38 @@ def plot_force_error_sigma(ax, F_est, F_cov, F_true, *, steps=None, k: Sequence[
     ax.set_xlabel("step")
     ax.set_ylabel("force error (mN)")
     return arts
+
+
+def plot_filter_run(ax, robot, scenario, F_est, F_cov, *, steps: Sequence[int], poses=None,
+                    force_scale: float = 0.5, k: float = 1.0):
+    """A filter run drawn as the paper draws it (Figs. 5–8): at each of `steps`, the
+    true backbone (grey), the true force as an arrow from the tip (1 mN drawn as
+    `force_scale` mm), the force estimate's kσ ellipse (red) centred at the tip of
+    the estimated force vector, and, if `poses` maps a step to the paper EKF's
+    `(mean, cov)` (7, 7), its tip-position kσ ellipse (blue). Returns the artists."""
+    F_est, F_cov = np.asarray(F_est), np.asarray(F_cov)
+    tau, F = np.asarray(scenario.tau), np.asarray(scenario.F)
+    arts = []
+    for j, t in enumerate(steps):
+        first = j == 0
+        pts = backbone(robot, tau[t], F[t])
+        arts.append(ax.plot(pts[:, 0] * 1e3, pts[:, 1] * 1e3, color="0.45", lw=1.0,
+                            label="true backbone" if first else None)[0])
+        tip = pts[-1]
+        if np.linalg.norm(F[t]) > 0:
+            arts.append(plot_force_arrow(ax, tip, F[t], force_scale=force_scale, color=TRUTH_COLOR,
+                                         label="true force" if first else None, width=0.25, head_width=2.0))
+        center = tip * 1e3 + F_est[t] * 1e3 * force_scale
+        arts.append(plot_ellipse(ax, F_cov[t] * (1e3 * force_scale) ** 2 / 1e6, center=center / 1e3, k=k,
+                                 color=FORCE_COLOR, label=f"force estimate {k:g}σ" if first else None))
+        arts.append(ax.plot(*center, ".", color=FORCE_COLOR, ms=3)[0])
+        if poses is not None and t in poses:
+            mean, cov = poses[t]
+            arts.append(plot_ellipse(ax, np.asarray(cov)[:2, :2], center=np.asarray(mean)[:2], k=k,
+                                     color=POSE_COLOR, label=f"tip position {k:g}σ" if first else None))
+    ax.plot([0], [0], marker="s", color="0.3", ms=5, ls="none")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.legend(loc="best", title=f"force: 1 mN = {force_scale:g} mm")
+    return arts

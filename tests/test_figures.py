@@ -1,0 +1,57 @@
+"""`contforce figures` and the plotting functions."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import jax.numpy as jnp
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+import contforce as cf
+import contforce.plot as cfp
+
+HERE = Path(__file__).parent
+
+
+def test_figures_command_writes_six_pngs(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(HERE.parent))
+    res = subprocess.run([sys.executable, "-m", "contforce.cli", "figures", "--out", str(tmp_path / "f")],
+                         capture_output=True, text=True, env=env, timeout=900)
+    assert res.returncode == 0, res.stderr
+    for i in range(3, 9):
+        img = imread(tmp_path / "f" / f"fig{i}.png")
+        assert img.ndim == 3 and img.shape[0] > 300 and img.shape[1] > 300
+        assert img[..., :3].std() > 0.05  # not blank
+
+
+def test_plotting_functions_return_artists_on_the_given_axes():
+    robot = cf.PlanarTendonRobot()
+    tau = jnp.array([12e-3, 6e-3])
+    fig, ax = plt.subplots()
+    arts = cfp.plot_robot(ax, robot, tau)
+    assert arts and all(a.axes is ax for a in arts)
+    line = cfp.plot_ellipse(ax, jnp.diag(jnp.array([4e-6, 1e-6])), center=(0.2, 0.1), k=3)
+    xy = line.get_xydata()
+    # a 3σ ellipse of σ = (2 mm, 1 mm) about (200, 100) mm
+    assert line.axes is ax and np.ptp(xy[:, 0]) == pytest.approx(12.0, rel=1e-3)
+    assert np.ptp(xy[:, 1]) == pytest.approx(6.0, rel=1e-3) and np.mean(xy[:, 0]) == pytest.approx(200, abs=0.2)
+    err = np.abs(np.random.default_rng(0).standard_normal((50, 20))) * 1e-3
+    bands = cfp.plot_error_bands(ax, err, crlb=1e-3)
+    assert len(bands) == 5 and all(b.axes is ax for b in bands)
+    T = 10
+    F = np.zeros((T, 2))
+    cov = np.tile(np.eye(2) * 1e-6, (T, 1, 1))
+    assert all(a.axes is ax for a in cfp.plot_force_estimates(ax, F, cov, F))
+    assert all(a.axes is ax for a in cfp.plot_force_error_sigma(ax, F, cov, F))
+    scenario = cf.paper_test2(num_steps=T)
+    fig2, ax2 = plt.subplots()
+    arts = cfp.plot_filter_run(ax2, robot, scenario, F, cov, steps=[0, 9])
+    assert arts and all(a.axes is ax2 for a in arts)
+    plt.close("all")
