@@ -135,14 +135,14 @@ def _short_scenario():
 def test_monte_carlo_is_reproducible_across_batch_sizes():
     filt = cf.PaperEKF(Q, SIGMA_F)
     runs = [
-        cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=64, seed=3, batch_size=b)
-        for b in (1, 7, 64)
+        cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=n, seed=3, batch_size=b, device_batch=8)
+        for n, b in ((64, 1), (64, 7), (64, 64), (70, 13))
     ]
-    # Trial i's noise depends only on (seed, i). The numbers agree to rounding: XLA's
-    # CPU code for different batch widths may round the last bit differently.
+    # Trial i's noise depends only on (seed, i), and every compiled call has the same
+    # width, so the numbers are bitwise identical whatever the batch size or count.
     for other in runs[1:]:
-        np.testing.assert_allclose(other.F_est, runs[0].F_est, rtol=1e-10, atol=1e-15)
-        np.testing.assert_allclose(other.F_cov, runs[0].F_cov, rtol=1e-10, atol=1e-18)
+        np.testing.assert_array_equal(other.F_est[:64], runs[0].F_est)
+        np.testing.assert_array_equal(other.F_cov[:64], runs[0].F_cov)
     different = cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=64, seed=4)
     assert np.max(np.abs(different.F_est - runs[0].F_est)) > 1e-4
 

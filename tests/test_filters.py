@@ -185,3 +185,37 @@ def test_every_filter_runs_on_the_paper_cases(case):
         assert res.F_est.shape == (4, 100, 2)
         # the failure count is what the per-step flags say
         assert m["solver_failures"] == int((~res.ok).sum())
+
+
+def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
+    """On the nonlinear robot, after a force jump the prior does not expect: the
+    iterated EKF's step lands on the minimiser of the step's MAP cost, found
+    independently by SciPy's Nelder-Mead from the prior; the EKF (one iteration) does not."""
+    from scipy.optimize import minimize
+
+    from contforce.estimation._filters import GaussianState
+
+    x = jnp.array([10e-3, 5e-3, 0.0, 0.0])
+    P = jnp.diag(jnp.array([1e-8, 1e-8, 4e-6, 4e-6]))
+    state = GaussianState(x, P, jnp.array(True))
+    tau_t, F_t = jnp.array([10e-3, 5e-3]), jnp.array([0.03, 0.03])
+    z = jnp.concatenate([ROBOT.tip_pose(tau_t, F_t), tau_t]) + jnp.array([3e-4, -2e-4, 0.005, 1e-4, -1e-4])
+    new, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=4).step(ROBOT, state, z)
+    damped, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=4, line_search=True).step(ROBOT, state, z)
+    ekf, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=1).step(ROBOT, state, z)
+    Qi = np.linalg.inv(Q)
+    Pi = np.linalg.inv(np.asarray(P) + np.diag([*np.diag(W_TAU), *np.diag(W_F)]))
+    tip = jax.jit(lambda t, f: cf.tip_pose(ROBOT, t, f))
+
+    def cost(v):
+        r = np.asarray(z) - np.concatenate([np.asarray(tip(jnp.asarray(v[:2]), jnp.asarray(v[2:]))), v[:2]])
+        d = v - np.asarray(x)
+        return float(r @ Qi @ r + d @ Pi @ d)
+
+    scale = np.array([1e-3, 1e-3, 1e-2, 1e-2])
+    ref = minimize(lambda u: cost(u * scale), np.asarray(x) / scale, method="Nelder-Mead",
+                   options=dict(xatol=1e-10, fatol=1e-14, maxiter=20000)).x * scale
+    for it in (new, damped):
+        assert np.all(np.abs(np.asarray(it.x) - ref) <= [1e-9, 1e-9, 1e-7, 1e-7]), (np.asarray(it.x), ref)
+    assert cost(np.asarray(new.x)) < cost(np.asarray(ekf.x))
+    assert np.max(np.abs(np.asarray(ekf.x) - ref)[2:]) > 1e-5

@@ -197,6 +197,12 @@ class IteratedEKF(_RandomWalkFilter):
     iteration it is the EKF; the random-walk model is that of `RecursiveEKF`. An
     iteration whose model solve fails is not taken (the previous iterate stands); only
     a failure of the first, EKF, linearisation fails the step.
+
+    `line_search=True` damps the Gauss–Newton steps after the first: of the step
+    fractions 1, 1/2, 1/4, 1/8 the largest that lowers the MAP cost is taken, none if
+    none does (4 extra model solves per iteration: about 3× slower). The tests check
+    that the undamped iteration already lands on the step's MAP (found independently
+    by SciPy) after a force jump.
     """
 
     Q: Float[Array, "m m"]
@@ -207,11 +213,21 @@ class IteratedEKF(_RandomWalkFilter):
     tau0_scale: float = 100.0
     solver: ShootingSolver = FORWARD_ONLY_SOLVER
     iterations: int = eqx.field(static=True, default=3)
+    line_search: bool = eqx.field(static=True, default=False)
+
+    def _cost(self, model, x, x_prior, P_prior, z):
+        n = model.num_tendons
+        p, ok = model.predict(x[:n], x[n:], solver=self.solver)
+        r = z - jnp.concatenate([p, x[:n]])
+        d = x - x_prior
+        cost = r @ psd_solve(self.Q, r) + d @ psd_solve(P_prior, d)
+        return jnp.where(ok & jnp.isfinite(cost), cost, jnp.inf)
 
     def step(self, model, state, z):
         n = model.num_tendons
         x_prior, P_prior = self._predict(model, state, z)
         x_i = x_prior
+        cost_i = jnp.inf
         for i in range(self.iterations):
             p, J, C, ok_i = model.linearize(x_i[:n], x_i[n:], solver=self.solver)
             H = _measurement_jacobian(J, C)
@@ -222,11 +238,26 @@ class IteratedEKF(_RandomWalkFilter):
             if i == 0:
                 # The first iterate is the EKF update: it must succeed.
                 ok, x_i, P = ok_i, x_next, P_next
-            else:
+                if self.line_search:
+                    cost_i = self._cost(model, x_i, x_prior, P_prior, z)
+            elif not self.line_search:
                 # A later relinearisation that fails (a load where the model has no
                 # solution) is not taken; the previous iterate stands.
                 x_i = jnp.where(ok_i, x_next, x_i)
                 P = jnp.where(ok_i, P_next, P)
+            else:
+                # Gauss-Newton with a backtracking line search on the step's MAP cost:
+                # the full step, else half, a quarter, an eighth; none that lowers the
+                # cost (or a failed model solve) leaves the previous iterate standing.
+                best_x, best_cost, best_P = x_i, cost_i, P
+                for alpha in (0.125, 0.25, 0.5, 1.0):  # the last improving one wins
+                    cand = x_i + alpha * (x_next - x_i)
+                    c = self._cost(model, cand, x_prior, P_prior, z)
+                    take = ok_i & (c < cost_i)
+                    best_x = jnp.where(take, cand, best_x)
+                    best_cost = jnp.where(take, c, best_cost)
+                    best_P = jnp.where(take, P_next, best_P)
+                x_i, cost_i, P = best_x, best_cost, best_P
         return self._finish(model, state, x_i, P, ok)
 
 
