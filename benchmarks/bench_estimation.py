@@ -26,9 +26,11 @@ def main():
         "paper EKF": cf.PaperEKF(Q, Sigma_F),
         "paper EKF, reverse-mode-capable solver": cf.PaperEKF(Q, Sigma_F, solver=cf.ShootingSolver()),
         "recursive EKF": cf.RecursiveEKF(Q, W_tau, W_F),
+        "recursive EKF, jump test (M = 30)": cf.RecursiveEKF(Q, W_tau, 0 * W_F, jump_window=30),
         "iterated EKF (3 iterations)": cf.IteratedEKF(Q, W_tau, W_F),
         "UKF": cf.UnscentedKF(Q, W_tau, W_F),
         "sliding-window MAP (K = 50)": cf.SlidingWindowMAP(Q, window=50),
+        "adaptive-window MAP (K = 100)": cf.AdaptiveWindowMAP(Q),
     }
     print(f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}, scenario test1 "
           f"(T = {scenario.num_steps}), {args.trials} trials, batch 1024")

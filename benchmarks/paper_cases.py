@@ -36,9 +36,11 @@ def main():
         filters = {
             "paper EKF": cf.PaperEKF(Q / N, Sigma_F),
             "recursive EKF": cf.RecursiveEKF(Q / N, W_tau, W_F),
+            "recursive EKF, jump test (W_F = 0)": cf.RecursiveEKF(Q / N, W_tau, 0 * W_F, jump_window=30),
             "iterated EKF": cf.IteratedEKF(Q / N, W_tau, W_F),
             "UKF": cf.UnscentedKF(Q / N, W_tau, W_F),
             "sliding-window MAP (50)": cf.SlidingWindowMAP(Q / N, window=50),
+            "adaptive-window MAP": cf.AdaptiveWindowMAP(Q / N),
         }
         for fname, filt in filters.items():
             m = cf.monte_carlo(robot, scenario, filt, Q, num_trials=args.trials, seed=args.seed,

@@ -55,6 +55,7 @@ from .estimation import (
     PaperEKF as PaperEKF,
     RecursiveEKF as RecursiveEKF,
     SlidingWindowMAP as SlidingWindowMAP,
+    AdaptiveWindowMAP as AdaptiveWindowMAP,
     UnscentedKF as UnscentedKF,
     paper_ekf_step as paper_ekf_step,
     paper_ekf_update as paper_ekf_update,

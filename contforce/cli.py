@@ -182,7 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("log", metavar="LOG.csv")
     est.add_argument("--out", required=True, metavar="DIR", help="output folder")
     est.add_argument("--filter", default=None,
-                     help="paper, recursive, iterated, unscented or window (default: [estimate] "
+                     help="paper, recursive, iterated, unscented, window or adaptive (default: [estimate] "
                      "filter in the config, else paper)")
     est.add_argument("--config", default=None, metavar="CONFIG.toml",
                      help="[robot] and [estimate] tables: the robot and the filter's noise keys")

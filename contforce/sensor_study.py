@@ -124,7 +124,7 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
 
     from . import analysis as an
     from .simulation import monte_carlo_rmse, paper_test1, paper_test2
-    from .sweep._config import CASE_KEYS, Case, build_filter
+    from .sweep._config import CASE_KEYS, Case, build_filter, fill_filter_defaults
 
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -166,8 +166,8 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
     if s["mc_trials"] > 0:
         scenario = paper_test1() if s["mc_scenario"] == "test1" else paper_test2()
         params = {k: v[1] for k, v in CASE_KEYS.items()}
-        params.update(filter=s["mc_filter"], prior_force_sigma_mN=200.0 if s["mc_filter"] == "window" else 50.0,
-                      iterations=2 if s["mc_filter"] == "window" else 3)
+        params["filter"] = s["mc_filter"]
+        fill_filter_defaults(params)
         case = Case("mc", params, None, None)
         f = lambda sg: monte_carlo_rmse(robot, scenario, lambda Q: build_filter(case, Q), sg,
                                         num_trials=s["mc_trials"], num_average=N, final_steps=10)

@@ -87,6 +87,60 @@ def test_sliding_window_equals_batch_least_squares_on_a_linear_model():
         np.testing.assert_allclose(np.asarray(steps.F_cov[t]), np.linalg.inv(info), rtol=1e-8)
 
 
+def _window_least_squares(model, zs, P0):
+    """Batch least squares of a static F over measurements zs, τ eliminated (NumPy)."""
+    p0, J, C = (np.asarray(a) for a in (model.p0, model.J, model.C))
+    B = np.hstack([np.eye(3), -J])
+    Rinv = np.linalg.inv(B @ Q @ B.T)
+    info = np.linalg.inv(P0) + sum(C.T @ Rinv @ C for _ in zs)
+    vec = sum(C.T @ Rinv @ (z[:3] - p0 - J @ z[3:]) for z in zs)
+    return np.linalg.solve(info, vec), np.linalg.inv(info)
+
+
+def _jump_measurements(model, T, jump_at, F_before, F_after, seed=0):
+    rng = np.random.default_rng(seed)
+    taus = TAU + np.cumsum(rng.normal(0, 0.4e-3, (T, 2)), axis=0)
+    F = np.where((np.arange(T) >= jump_at)[:, None], F_after, F_before)
+    p0, J, C = (np.asarray(a) for a in (model.p0, model.J, model.C))
+    z = np.concatenate([p0 + taus @ J.T + F @ C.T, taus], axis=1)
+    return z + rng.multivariate_normal(np.zeros(5), Q, T)
+
+
+def test_adaptive_window_is_batch_least_squares_and_cuts_at_a_jump():
+    """On a linear model: with no change it is the least-squares estimate from every
+    buffered step; after a jump it is the least-squares estimate from the steps since
+    the jump (so the change point was found exactly), and before it from all steps."""
+    model = _linear_model()
+    P0 = np.eye(2) * 0.2**2
+    zs = _jump_measurements(model, 30, 15, np.array([0.02, 0.01]), np.array([0.06, -0.02]))
+    never = cf.run_filter(cf.AdaptiveWindowMAP(Q, max_window=8, threshold=np.inf), model, jnp.asarray(zs))
+    for t in range(len(zs)):
+        mean, cov = _window_least_squares(model, zs[max(0, t - 7): t + 1], P0)
+        np.testing.assert_allclose(np.asarray(never.F_mean[t]), mean, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(never.F_cov[t]), cov, rtol=1e-8)
+    steps = cf.run_filter(cf.AdaptiveWindowMAP(Q, max_window=40), model, jnp.asarray(zs))
+    for t in (5, 14):
+        np.testing.assert_allclose(np.asarray(steps.F_mean[t]), _window_least_squares(model, zs[: t + 1], P0)[0],
+                                   rtol=1e-8, atol=1e-12)
+    for t in (20, 29):
+        mean, cov = _window_least_squares(model, zs[15: t + 1], P0)
+        np.testing.assert_allclose(np.asarray(steps.F_mean[t]), mean, rtol=1e-8, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(steps.F_cov[t]), cov, rtol=1e-8)
+
+
+def test_adaptive_window_reaches_the_bound_in_the_paper_cases():
+    """The issue's target: within 2x of the trajectory Cramér–Rao bound at the last
+    step in all four cases (it measures 0.9-1.05x; a 50-step sliding window, 2.2x in
+    test 1, fails this), with a consistent covariance (final NEES near 2)."""
+    for scenario, N, static_from in [(cf.paper_test1(), 1, 10), (cf.paper_test1(), 10, 10),
+                                     (cf.paper_test2(), 1, 50), (cf.paper_test2(), 100, 50)]:
+        bound = float(jnp.sqrt(jnp.trace(cf.scenario_force_crlb(ROBOT, scenario, Q / N, static_from))))
+        m = cf.monte_carlo(ROBOT, scenario, cf.AdaptiveWindowMAP(Q / N), Q, num_trials=32, seed=3,
+                           num_average=N).metrics
+        assert m["final_rmse"] / bound < 1.6, (N, m["final_rmse"] / bound)
+        assert 1.0 < m["final_nees"] < 6.0, (N, m["final_nees"])
+
+
 def test_ukf_and_ekf_agree_where_the_model_is_nearly_linear():
     """On the real robot with a very accurate sensor the posterior is tight and the
     model is linear over it: the UKF and the EKF give the same estimates."""
@@ -177,6 +231,7 @@ def test_every_filter_runs_on_the_paper_cases(case):
         cf.IteratedEKF(Q / N, W_TAU, W_F),
         cf.UnscentedKF(Q / N, W_TAU, W_F),
         cf.SlidingWindowMAP(Q / N, window=50),
+        cf.AdaptiveWindowMAP(Q / N),
     ]
     for filt in filters:
         res = cf.monte_carlo(ROBOT, scenario, filt, Q, num_trials=4, seed=0, num_average=N)

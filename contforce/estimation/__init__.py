@@ -9,6 +9,7 @@ from ._filters import (
     PaperEKF as PaperEKF,
     RecursiveEKF as RecursiveEKF,
     SlidingWindowMAP as SlidingWindowMAP,
+    AdaptiveWindowMAP as AdaptiveWindowMAP,
     UnscentedKF as UnscentedKF,
     run_filter as run_filter,
 )

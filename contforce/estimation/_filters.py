@@ -153,6 +153,18 @@ def _joseph_update(x_prior, P_prior, H, residual, Q):
     return x, P
 
 
+class JumpState(eqx.Module):
+    """`GaussianState` plus the Willsky–Jones statistics of the candidate jump times."""
+
+    x: Float[Array, " k"]
+    P: Float[Array, "k k"]
+    started: Bool[Array, ""]
+    E: Float[Array, "M k 2"]  # how a unit force jump at each candidate time enters the error
+    d: Float[Array, "M 2"]  # Σ Gᵀ S⁻¹ ν since each candidate time
+    C: Float[Array, "M 2 2"]  # Σ Gᵀ S⁻¹ G
+    active: Bool[Array, " M"]
+
+
 class RecursiveEKF(_RandomWalkFilter):
     r"""A recursive EKF with a random-walk model of τ and F and the covariance
     carried across steps; τ is a state measured once per step.
@@ -161,12 +173,27 @@ class RecursiveEKF(_RandomWalkFilter):
       \text{ at } x^-,\qquad S = HP^-H^\top + Q,\quad K = P^-H^\top S^{-1}$$
     $$x = x^- + K(z - h(x^-)),\qquad P = (I-KH)P^-(I-KH)^\top + KQK^\top$$
 
+    **Force jumps** (`jump_window` M > 0): the generalised likelihood ratio test of
+    Willsky & Jones (1976) for a jump ν in F at any of the last M steps θ. A jump at θ
+    enters the prior error at θ as $E_\theta = [0; I]\,\nu$, propagates as
+    $E \leftarrow (I - KH)E$ and shows in the innovations as $G = HE$; with
+    $d_\theta = \sum G^\top S^{-1}\nu_t$ and $C_\theta = \sum G^\top S^{-1}G$ over the
+    steps since θ, the statistic $\ell_\theta = d_\theta^\top C_\theta^{-1}d_\theta$ is
+    χ²₂ under no jump. When $\max_\theta \ell_\theta$ exceeds `jump_threshold`, the
+    estimate is corrected by the jump's estimate $\hat\nu = (C_\theta + P_{F,0}^{-1})^{-1}d_\theta$
+    (its MAP with the prior $N(0, P_{F,0})$, which keeps a poorly observed direction's
+    correction in the physical range), $x \leftarrow x + E_\theta\hat\nu$,
+    $P \leftarrow P + E_\theta (C_\theta + P_{F,0}^{-1})^{-1}E_\theta^\top$,
+    and the statistics restart. With this, `W_F` can be zero (a force that settles is
+    no longer forgotten) and the filter still follows jumps.
+
     **Arguments:** `Q`; `W_tau` (n, n) and `W_F` (2, 2), the process noise per step
     (SI); `P_F0` the initial force covariance (default (50 mN)² per axis: the paper's
     forces, up to 100 mN per axis, lie within 2σ, where the paper's Σ_F = (10 mN)² is
     far too confident for test 2; much wider priors put the UKF's sigma points past
     the robot's buckling load, ≈ 0.18 N, where the model has no solution);
-    `F0`; `tau0_scale`; `solver`.
+    `F0`; `tau0_scale`; `solver`; `jump_window` (default 0: no jump detection);
+    `jump_threshold` (default 16, a χ²₂ tail of e⁻⁸ = 3.4·10⁻⁴ per candidate).
     """
 
     Q: Float[Array, "m m"]
@@ -176,14 +203,55 @@ class RecursiveEKF(_RandomWalkFilter):
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
     tau0_scale: float = 100.0
     solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    jump_window: int = eqx.field(static=True, default=0)
+    jump_threshold: float = 16.0
+
+    def init(self, model, z0):
+        state = super().init(model, z0)
+        if self.jump_window <= 0:
+            return state
+        M, k = self.jump_window, state.x.shape[0]
+        return JumpState(state.x, state.P, state.started, jnp.zeros((M, k, 2)), jnp.zeros((M, 2)),
+                         jnp.zeros((M, 2, 2)), jnp.zeros(M, dtype=bool))
 
     def step(self, model, state, z):
         n = model.num_tendons
         x_prior, P_prior = self._predict(model, state, z)
         p, J, C, ok = model.linearize(x_prior[:n], x_prior[n:], solver=self.solver)
         h = jnp.concatenate([p, x_prior[:n]])
-        x, P = _joseph_update(x_prior, P_prior, _measurement_jacobian(J, C), z - h, self.Q)
-        return self._finish(model, state, x, P, ok)
+        H = _measurement_jacobian(J, C)
+        x, P = _joseph_update(x_prior, P_prior, H, z - h, self.Q)
+        if self.jump_window <= 0:
+            return self._finish(model, state, x, P, ok)
+        k = x.shape[0]
+        # A new candidate: a jump just before this measurement (not at the first step).
+        E0 = jnp.zeros((k, 2)).at[n:].set(jnp.eye(2))
+        E = jnp.concatenate([state.E[1:], E0[None]])
+        d = jnp.concatenate([state.d[1:], jnp.zeros((1, 2))])
+        Cm = jnp.concatenate([state.C[1:], jnp.zeros((1, 2, 2))])
+        active = jnp.concatenate([state.active[1:], state.started[None]])
+        S = symmetrize(H @ P_prior @ H.T + self.Q)
+        K = psd_solve(S, H @ P_prior).T
+        G = jnp.einsum("ij,mjk->mik", H, E)  # (M, m, 2)
+        SiG = jax.vmap(lambda g: psd_solve(S, g))(G)
+        d = d + jnp.einsum("mik,i->mk", SiG, z - h)
+        Cm = Cm + jnp.einsum("mik,mil->mkl", G, SiG)
+        E = jnp.einsum("ij,mjk->mik", jnp.eye(k) - K @ H, E)
+        Cm_safe = jnp.where(active[:, None, None], Cm, jnp.eye(2)) + _DIFF_JITTER * jnp.eye(2)
+        stat = jnp.where(active, _quad2(Cm_safe, d), 0.0)
+        best = jnp.argmax(stat)
+        jump = stat[best] > self.jump_threshold
+        # the jump's MAP under the prior N(0, P_F0), which keeps a poorly observed
+        # direction's correction within the physical range
+        Cinv = _inv2(Cm_safe[best] + psd_solve(self.P_F0, jnp.eye(2)))
+        nu = Cinv @ d[best]
+        x = jnp.where(jump, x + E[best] @ nu, x)
+        P = jnp.where(jump, symmetrize(P + E[best] @ Cinv @ E[best].T), P)
+        keep = ~jump
+        new = JumpState(x, P, jnp.array(True), E, d * keep, Cm * keep, active & keep)
+        ok = ok & _all_finite(x, P)
+        new = _mask(ok, new, state)
+        return new, FilterStep(new.x[n:], jnp.where(ok, new.P[n:, n:], jnp.nan), ok)
 
 
 class IteratedEKF(_RandomWalkFilter):
@@ -364,37 +432,190 @@ class SlidingWindowMAP(AbstractForceFilter):
         )
 
     def step(self, model, state, z):
-        n = model.num_tendons
-        zs = jnp.concatenate([state.zs[1:], z[None]])
-        valid = jnp.concatenate([state.valid[1:], jnp.array([True])])
-        # the new step's τ starts at its measurement; padding entries sit on it too
-        taus = jnp.concatenate([state.taus[1:], z[None, 3:]])
-        taus = jnp.where(valid[:, None], taus, z[3:])
+        zs, taus, valid = _push(state, z)
         w = valid.astype(float)
         Q_inv = psd_solve(self.Q, jnp.eye(self.Q.shape[0]))
         prior_info = psd_solve(self.P_F0, jnp.eye(2))
         F, ok = state.F, jnp.array(True)
         for _ in range(self.iterations):
-            p, J, C, ok_t = jax.vmap(lambda t: model.linearize(t, F, solver=self.solver))(taus)
-            A = jax.vmap(_measurement_jacobian)(J, C)  # (K, m, n+2)
-            r = zs - jnp.concatenate([p, taus], axis=1)  # (K, m)
-            info = jnp.einsum("kai,ab,kbj->kij", A, Q_inv, A) * w[:, None, None]
-            grad = jnp.einsum("kai,ab,kb->ki", A, Q_inv, r) * w[:, None]
-            I_tt = info[:, :n, :n] + (1 - w)[:, None, None] * jnp.eye(n)  # padding: identity
-            I_tF, I_FF = info[:, :n, n:], info[:, n:, n:]
-            G = jax.vmap(psd_solve)(I_tt, I_tF)  # I_tt⁻¹ I_τF  (K, n, 2)
-            g_t = jax.vmap(psd_solve)(I_tt, grad[:, :n])  # I_tt⁻¹ b_τ  (K, n)
-            S = jnp.sum(I_FF - jnp.einsum("kia,kib->kab", I_tF, G), axis=0) + prior_info
-            b = jnp.sum(grad[:, n:] - jnp.einsum("kia,ki->ka", I_tF, g_t), axis=0)
+            terms = _window_terms(model, self.solver, zs, taus, F, valid, Q_inv)
+            S = jnp.sum(terms.Lam * w[:, None, None], axis=0) + prior_info
+            b = jnp.sum(terms.beta * w[:, None], axis=0)
             dF = psd_solve(S, b - prior_info @ (F - self.F0))
-            dtau = g_t - jnp.einsum("kia,a->ki", G, dF)
-            ok = ok & jnp.all(ok_t | ~valid) & _all_finite(dF, dtau, S)
+            dtau = terms.g - jnp.einsum("kia,a->ki", terms.G, dF)
+            ok = ok & terms.ok & _all_finite(dF, dtau, S)
             F = jnp.where(ok, F + dF, F)
             taus = jnp.where(ok, taus + dtau * w[:, None], taus)
         cov = symmetrize(psd_solve(S, jnp.eye(2)))
-        restart = WindowState(zs, jnp.where(valid[:, None], zs[:, 3:], z[3:]), valid,
-                              jnp.asarray(self.F0, dtype=float))
-        new = _mask(ok, WindowState(zs, taus, valid, F), restart)
+        new = _mask(ok, WindowState(zs, taus, valid, F), _restart(zs, valid, z, self.F0))
+        return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), ok)
+
+
+class _WindowTerms(eqx.Module):
+    Lam: Array  # (K, 2, 2) each step's information on F, its τ_t eliminated
+    beta: Array  # (K, 2) each step's reduced gradient b_F − I_Fτ I_ττ⁻¹ b_τ
+    G: Array  # (K, n, 2) I_ττ⁻¹ I_τF
+    g: Array  # (K, n) I_ττ⁻¹ b_τ
+    ok: Array  # every valid step's model solve succeeded
+
+
+def _push(state, z):
+    """Append measurement z to the ring buffer; the new step's τ starts at its
+    measurement (and so do the padding entries)."""
+    zs = jnp.concatenate([state.zs[1:], z[None]])
+    valid = jnp.concatenate([state.valid[1:], jnp.array([True])])
+    taus = jnp.concatenate([state.taus[1:], z[None, 3:]])
+    taus = jnp.where(valid[:, None], taus, z[3:])
+    return zs, taus, valid
+
+
+def _restart(zs, valid, z, F0):
+    return WindowState(zs, jnp.where(valid[:, None], zs[:, 3:], z[3:]), valid, jnp.asarray(F0, dtype=float))
+
+
+def _window_terms(model, solver, zs, taus, F, valid, Q_inv) -> _WindowTerms:
+    """One Gauss–Newton linearisation of every buffered step at (τ_t, F): the
+    per-step Schur-complement terms of the block-arrow normal equations."""
+    n = model.num_tendons
+    w = valid.astype(float)
+    p, J, C, ok_t = jax.vmap(lambda t: model.linearize(t, F, solver=solver))(taus)
+    A = jax.vmap(_measurement_jacobian)(J, C)  # (K, m, n+2)
+    r = zs - jnp.concatenate([p, taus], axis=1)  # (K, m)
+    info = jnp.einsum("kai,ab,kbj->kij", A, Q_inv, A) * w[:, None, None]
+    grad = jnp.einsum("kai,ab,kb->ki", A, Q_inv, r) * w[:, None]
+    I_tt = info[:, :n, :n] + (1 - w)[:, None, None] * jnp.eye(n)  # padding: identity
+    I_tF, I_FF = info[:, :n, n:], info[:, n:, n:]
+    G = jax.vmap(psd_solve)(I_tt, I_tF)  # I_tt⁻¹ I_τF  (K, n, 2)
+    g = jax.vmap(psd_solve)(I_tt, grad[:, :n])  # I_tt⁻¹ b_τ  (K, n)
+    Lam = I_FF - jnp.einsum("kia,kib->kab", I_tF, G)
+    beta = grad[:, n:] - jnp.einsum("kia,ki->ka", I_tF, g)
+    return _WindowTerms(Lam, beta, G, g, jnp.all(ok_t | ~valid))
+
+
+_DIFF_JITTER = 1e-12  # N², keeps P_h - P_window invertible for equal windows
+
+
+def _inv2(A):
+    """Inverse of a batch of symmetric 2×2 matrices, in closed form."""
+    a, b, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
+    det = a * d - b * b
+    return jnp.stack([jnp.stack([d, -b], -1), jnp.stack([-b, a], -1)], -2) / det[..., None, None]
+
+
+def _quad2(A, x):
+    """xᵀA⁻¹x for batches of symmetric positive-definite 2×2 A."""
+    a, b, d = A[..., 0, 0], A[..., 0, 1], A[..., 1, 1]
+    x0, x1 = x[..., 0], x[..., 1]
+    return (d * x0 * x0 - 2 * b * x0 * x1 + a * x1 * x1) / (a * d - b * b)
+
+
+class AdaptiveWindowState(eqx.Module):
+    zs: Float[Array, "K m"]
+    taus: Float[Array, "K n"]
+    valid: Bool[Array, " K"]
+    F: Float[Array, "2"]
+    length: Array  # the window length chosen at the last step
+
+
+class AdaptiveWindowMAP(AbstractForceFilter):
+    r"""The window MAP of `SlidingWindowMAP` with the window cut at every step where a
+    change-point test finds the force changed: a force that has been static since
+    the buffer began is estimated from all of it, one that has just changed from the
+    measurements since the change. This is the filter that "knows a force can jump
+    yet stops forgetting once it settles".
+
+    The buffer holds the last `max_window` measurements. Gauss–Newton iterations (as
+    in `SlidingWindowMAP`, each τ_t eliminated by its Schur complement) run over the
+    window chosen at the previous step, grown by the new measurement. At the last
+    linearisation $\bar F$, each buffered step's reduced information $\Lambda_t$
+    and gradient $\beta_t$ give, for every length $h$, the Gauss–Newton estimate
+    from the newest $h$ steps alone (suffix sums, one pass):
+
+    $$S_h = P_{F,0}^{-1} + \sum_{\text{age}(t) < h} \Lambda_t,\qquad
+      \hat F_h = \bar F + S_h^{-1}\Big(\sum_{\text{age}(t) < h}\beta_t
+      - P_{F,0}^{-1}(\bar F - F_0)\Big),\qquad P_h = S_h^{-1}.$$
+
+    For a window of length $w$, the generalised likelihood ratio statistic of "the
+    force changed $h$ steps ago" against "it is constant over the window" is
+
+    $$\Gamma_h = (\hat F_h - \hat F_w)^\top (P_h - P_w)^{-1} (\hat F_h - \hat F_w),$$
+
+    the Mahalanobis distance of the two nested estimates by the covariance of their
+    difference (equivalently, of the two disjoint segments' estimates): χ²₂ if the
+    force did not change. If $\max_{h<w}\Gamma_h$ exceeds `threshold`, the window is
+    cut to the maximising $h$ (the most likely change point) and the test is repeated
+    inside it, `levels` times in all (binary segmentation: a ramp is a run of small
+    changes). The step reports $\hat F_h$ and $P_h$ of the final window. The whole
+    buffer is kept, so a false cut is undone at the next step.
+
+    `threshold` trades detection against false cuts: each Γ_h of an unchanged force
+    exceeds 16 (the default) with probability e⁻⁸ = 3.4·10⁻⁴.
+
+    **Arguments:** `Q`; `max_window` (default 100, the paper's run length);
+    `threshold` (default 16); `levels` (default 3); `P_F0`, `F0` as in
+    `SlidingWindowMAP`; `iterations`, linearisations of the buffer per measurement
+    (default 2: a Gauss–Newton step over the window, then the test); `solver`.
+    """
+
+    Q: Float[Array, "m m"]
+    max_window: int = eqx.field(static=True, default=100)
+    threshold: float = 16.0
+    levels: int = eqx.field(static=True, default=3)
+    P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.2**2)
+    F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
+    iterations: int = eqx.field(static=True, default=2)
+    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+
+    def __check_init__(self):
+        if self.max_window < 1 or self.iterations < 1 or self.levels < 0:
+            raise ValueError("AdaptiveWindowMAP: max_window and iterations must be >= 1, levels >= 0")
+
+    def init(self, model, z0):
+        K, n = self.max_window, model.num_tendons
+        return AdaptiveWindowState(jnp.zeros((K, z0.shape[0])), jnp.zeros((K, n)),
+                                   jnp.zeros(K, dtype=bool), jnp.asarray(self.F0, dtype=float),
+                                   jnp.array(0))
+
+    def step(self, model, state, z):
+        K = self.max_window
+        zs, taus, valid = _push(state, z)
+        age = jnp.arange(K)[::-1]  # 0 for the newest measurement
+        w_all = valid.astype(float)
+        w = (valid & (age <= state.length)).astype(float)  # last step's window, grown by one
+        Q_inv = psd_solve(self.Q, jnp.eye(self.Q.shape[0]))
+        prior_info = psd_solve(self.P_F0, jnp.eye(2))
+        F, ok = state.F, jnp.array(True)
+        for i in range(self.iterations):
+            terms = _window_terms(model, self.solver, zs, taus, F, valid, Q_inv)
+            ok = ok & terms.ok
+            if i == self.iterations - 1:
+                break
+            S = jnp.sum(terms.Lam * w[:, None, None], axis=0) + prior_info
+            dF = psd_solve(S, jnp.sum(terms.beta * w[:, None], axis=0) - prior_info @ (F - self.F0))
+            dtau = terms.g - jnp.einsum("kia,a->ki", terms.G, dF)
+            ok = ok & _all_finite(dF, dtau)
+            F = jnp.where(ok, F + dF, F)
+            taus = jnp.where(ok, taus + dtau * w_all[:, None], taus)
+        # Every window's estimate, h = 1…K (clipped to the steps seen so far).
+        lengths = jnp.minimum(jnp.arange(1, K + 1), jnp.sum(valid))
+        Lam_suffix = jnp.cumsum(terms.Lam[::-1] * w_all[::-1, None, None], axis=0)[lengths - 1]
+        beta_suffix = jnp.cumsum(terms.beta[::-1] * w_all[::-1, None], axis=0)[lengths - 1]
+        P_h = _inv2(Lam_suffix + prior_info)
+        F_h = F + jnp.einsum("hij,hj->hi", P_h, beta_suffix - prior_info @ (F - self.F0))
+        # Change-point tests, binary segmentation from the whole buffer.
+        j = jnp.array(K - 1)
+        for _ in range(self.levels):
+            stat = _quad2(P_h - P_h[j] + _DIFF_JITTER * jnp.eye(2), F_h - F_h[j])
+            stat = jnp.where(lengths < lengths[j], stat, 0.0)
+            best = jnp.argmax(stat)
+            j = jnp.where(stat[best] > self.threshold, best, j)
+        F_new, cov = F_h[j], P_h[j]
+        taus_new = taus + (terms.g - jnp.einsum("kia,a->ki", terms.G, F_new - F)) * w_all[:, None]
+        ok = ok & _all_finite(F_new, cov, taus_new)
+        new = AdaptiveWindowState(zs, taus_new, valid, F_new, lengths[j])
+        restart = _restart(zs, valid, z, self.F0)
+        restart = AdaptiveWindowState(restart.zs, restart.taus, valid, restart.F, jnp.array(0))
+        new = _mask(ok, new, restart)
         return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), ok)
 
 

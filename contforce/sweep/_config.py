@@ -25,7 +25,7 @@ class ConfigError(ValueError):
     """A bad config file, key or value; the message names it."""
 
 
-FILTERS = ("paper", "recursive", "iterated", "unscented", "window")
+FILTERS = ("paper", "recursive", "iterated", "unscented", "window", "adaptive")
 PRESET_SCENARIOS = ("test1", "test2")
 
 SWEEP_KEYS = {
@@ -53,9 +53,10 @@ CASE_KEYS: dict[str, tuple[type, Any, str]] = {
     "Sigma_F_mN2": (float, 100.0, "paper filter: input force variance per axis (mN²)"),
     "process_tau_sigma_mNm": (float, 0.5, "recursive/iterated/unscented: τ random-walk σ per step (mN m)"),
     "process_force_sigma_mN": (float, 2.0, "recursive/iterated/unscented: force random-walk σ per step (mN)"),
-    "prior_force_sigma_mN": (float, None, "force prior σ per axis (mN); default 50, window 200"),
-    "window": (int, 50, "window: steps in the sliding window"),
-    "iterations": (int, None, "iterated: Gauss–Newton iterations per step (default 3); window: per step (default 2)"),
+    "prior_force_sigma_mN": (float, None, "force prior σ per axis (mN); default 50, window and adaptive 200"),
+    "window": (int, None, "window: steps in the sliding window (default 50); adaptive: steps buffered (default 100)"),
+    "change_threshold": (float, 16.0, "adaptive: χ²₂ threshold of the change-point test"),
+    "iterations": (int, None, "iterated: Gauss–Newton iterations per step (default 3); window, adaptive: per step (default 2)"),
     "converge_threshold_mN": (float, 5.0, "|error| below which a trial counts as converged (mN)"),
 }
 #: Matrix-valued case keys (SI), which override the σ keys when given.
@@ -64,7 +65,7 @@ MATRIX_KEYS = {
     "Sigma_F": "paper filter input force covariance (N²), 2×2",
 }
 POSITIVE = {"average", "window", "iterations", "position_sigma_mm", "angle_sigma_deg",
-            "tau_sigma_mNm", "Sigma_F_mN2", "process_tau_sigma_mNm", "process_force_sigma_mN",
+            "tau_sigma_mNm", "Sigma_F_mN2", "change_threshold", "process_tau_sigma_mNm", "process_force_sigma_mN",
             "prior_force_sigma_mN", "converge_threshold_mN"}
 
 
@@ -259,16 +260,24 @@ def parse_config(text: str, *, source: str = "config", trials: int | None = None
     return SweepConfig(sweep, robot, scenarios, tuple(cases), text)
 
 
+def fill_filter_defaults(params: dict) -> dict:
+    """Fill the case keys whose default depends on the filter (those left None)."""
+    windowed = params["filter"] in ("window", "adaptive")
+    if params["prior_force_sigma_mN"] is None:
+        params["prior_force_sigma_mN"] = 200.0 if windowed else 50.0
+    if params["iterations"] is None:
+        params["iterations"] = 2 if windowed else 3
+    if params["window"] is None:
+        params["window"] = 100 if params["filter"] == "adaptive" else 50
+    return params
+
+
 def _resolve_case(name, params, mats, scenarios, robot) -> Case:
     where = f"case {name!r}"
     if params["scenario"] not in PRESET_SCENARIOS and params["scenario"] not in scenarios:
         raise ConfigError(f"{where}: scenario {params['scenario']!r} is neither a built-in "
                           f"({', '.join(PRESET_SCENARIOS)}) nor defined under [scenarios]")
-    filt = params["filter"]
-    if params["prior_force_sigma_mN"] is None:
-        params["prior_force_sigma_mN"] = 200.0 if filt == "window" else 50.0
-    if params["iterations"] is None:
-        params["iterations"] = 2 if filt == "window" else 3
+    fill_filter_defaults(params)
     m = 3 + _num_tendons(robot)
     sensor = mats["sensor_covariance"]
     if sensor is not None and len(sensor) != m:
@@ -354,6 +363,9 @@ def build_filter(case: Case, Q_filter: np.ndarray):
         return est.PaperEKF(Q, Sigma_F)
     if p["filter"] == "window":
         return est.SlidingWindowMAP(Q, window=p["window"], P_F0=P_F0, iterations=p["iterations"])
+    if p["filter"] == "adaptive":
+        return est.AdaptiveWindowMAP(Q, max_window=p["window"], threshold=p["change_threshold"],
+                                     P_F0=P_F0, iterations=p["iterations"])
     W_tau = jnp.eye(n) * (p["process_tau_sigma_mNm"] * 1e-3) ** 2
     W_F = jnp.eye(2) * (p["process_force_sigma_mN"] * 1e-3) ** 2
     if p["filter"] == "recursive":
