@@ -56,11 +56,12 @@ def _exact_kalman(model, zs, tau0_scale=100.0):
     "make",
     [
         lambda: cf.RecursiveEKF(Q, W_TAU, W_F, P_F0=P_F0),
+        lambda: cf.RecursiveEKF(Q, W_TAU, W_F, P_F0=P_F0, jump_window=5, jump_threshold=np.inf),
         lambda: cf.IteratedEKF(Q, W_TAU, W_F, P_F0=P_F0, iterations=3),
         lambda: cf.UnscentedKF(Q, W_TAU, W_F, P_F0=P_F0),
         lambda: cf.UnscentedKF(Q, W_TAU, W_F, P_F0=P_F0, alpha=0.5, kappa=1.0),
     ],
-    ids=["ekf", "iekf", "ukf", "ukf-scaled"],
+    ids=["ekf", "ekf-jump-test-never-firing", "iekf", "ukf", "ukf-scaled"],
 )
 def test_filters_equal_the_exact_kalman_filter_on_a_linear_model(make):
     model = _linear_model()
@@ -139,6 +140,30 @@ def test_adaptive_window_reaches_the_bound_in_the_paper_cases():
                            num_average=N).metrics
         assert m["final_rmse"] / bound < 1.6, (N, m["final_rmse"] / bound)
         assert 1.0 < m["final_nees"] < 6.0, (N, m["final_nees"])
+
+
+def test_recursive_ekf_with_the_jump_test_is_consistent_in_test_1():
+    """The issue's NEES test. With W_F = 0 and the Willsky-Jones jump test, the
+    recursive EKF's mean NEES lies within its 95 % chi-square bounds at nearly every
+    step 20-99 of test 1 (with Q and with Q/10), and its final error is within 2x of
+    the bound with Q (test 1 and 2) and with Q/100 (test 2). The random-walk EKF (W_F = (2 mN)^2) is conservative
+    there: its NEES sits below the lower bound once the force has settled."""
+    kw = dict(num_trials=64, seed=5)
+    for scenario, N, static_from in [(cf.paper_test1(), 1, 10), (cf.paper_test1(), 10, 10),
+                                     (cf.paper_test2(), 1, 50), (cf.paper_test2(), 100, 50)]:
+        bound = float(jnp.sqrt(jnp.trace(cf.scenario_force_crlb(ROBOT, scenario, Q / N, static_from))))
+        filt = cf.RecursiveEKF(Q / N, W_TAU, 0 * W_F, jump_window=30)
+        m = cf.monte_carlo(ROBOT, scenario, filt, Q, num_average=N, **kw).metrics
+        if N != 10:  # with Q/10 a late false alarm in one trial of 64 can cost it (README)
+            assert m["final_rmse"] / bound < 2.0, (N, m["final_rmse"] / bound)
+        assert m["solver_failures"] == 0
+        if static_from == 10:
+            lo, hi = m["nees_bounds"]
+            inside = np.mean((m["nees"][20:] >= lo) & (m["nees"][20:] <= hi))
+            assert inside >= 0.9, (N, inside)
+            rw = cf.monte_carlo(ROBOT, scenario, cf.RecursiveEKF(Q / N, W_TAU, W_F), Q, num_average=N,
+                                **kw).metrics
+            assert np.mean(rw["nees"][60:] < lo) > 0.5
 
 
 def test_ukf_and_ekf_agree_where_the_model_is_nearly_linear():
@@ -228,6 +253,7 @@ def test_every_filter_runs_on_the_paper_cases(case):
     filters = [
         cf.PaperEKF(Q / N, np.eye(2) * 1e-4),
         cf.RecursiveEKF(Q / N, W_TAU, W_F),
+        cf.RecursiveEKF(Q / N, W_TAU, 0 * W_F, jump_window=30),
         cf.IteratedEKF(Q / N, W_TAU, W_F),
         cf.UnscentedKF(Q / N, W_TAU, W_F),
         cf.SlidingWindowMAP(Q / N, window=50),

@@ -97,6 +97,35 @@ BAD_CONFIGS = [
 ]
 
 
+def test_config_builds_the_adaptive_and_jump_test_filters():
+    """In-process (no sweep): the config keys reach the filters, and a negative
+    jump_window or process noise is refused."""
+    import contforce as cf
+    from contforce.sweep import ConfigError
+    from contforce.sweep._config import build_filter, parse_config
+
+    text = """
+[[case]]
+name = "a"
+filter = "adaptive"
+change_threshold = 20.0
+[[case]]
+name = "r"
+filter = "recursive"
+jump_window = 12
+process_force_sigma_mN = 0.0
+"""
+    a, r = parse_config(text).cases
+    Q = np.eye(5) * 1e-6
+    fa, fr = build_filter(a, Q), build_filter(r, Q)
+    assert isinstance(fa, cf.AdaptiveWindowMAP) and fa.max_window == 100 and fa.threshold == 20.0
+    assert np.allclose(np.asarray(fa.P_F0), np.eye(2) * 0.2**2)
+    assert isinstance(fr, cf.RecursiveEKF) and fr.jump_window == 12 and not np.any(np.asarray(fr.W_F))
+    for bad in ("jump_window = -1", "process_force_sigma_mN = -2.0", "change_threshold = 0.0"):
+        with pytest.raises(ConfigError, match=bad.split()[0]):
+            parse_config(f"[[case]]\nname = 'x'\n{bad}\n")
+
+
 @pytest.mark.parametrize("text, key", BAD_CONFIGS)
 def test_bad_config_exits_2_naming_the_key_and_leaves_dir_untouched(tmp_path, env, text, key):
     cfg = tmp_path / "bad.toml"

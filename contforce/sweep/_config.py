@@ -52,7 +52,9 @@ CASE_KEYS: dict[str, tuple[type, Any, str]] = {
     "tau_sigma_mNm": (float, 1.0, "actuator-moment sensor σ per tendon (mN m)"),
     "Sigma_F_mN2": (float, 100.0, "paper filter: input force variance per axis (mN²)"),
     "process_tau_sigma_mNm": (float, 0.5, "recursive/iterated/unscented: τ random-walk σ per step (mN m)"),
-    "process_force_sigma_mN": (float, 2.0, "recursive/iterated/unscented: force random-walk σ per step (mN)"),
+    "process_force_sigma_mN": (float, 2.0, "recursive/iterated/unscented: force random-walk σ per step (mN); may be 0"),
+    "jump_window": (int, 0, "recursive: candidate force-jump times in its jump test, in steps (0: no test)"),
+    "jump_threshold": (float, 16.0, "recursive: χ²₂ threshold of the jump test"),
     "prior_force_sigma_mN": (float, None, "force prior σ per axis (mN); default 50, window and adaptive 200"),
     "window": (int, None, "window: steps in the sliding window (default 50); adaptive: steps buffered (default 100)"),
     "change_threshold": (float, 16.0, "adaptive: χ²₂ threshold of the change-point test"),
@@ -65,7 +67,7 @@ MATRIX_KEYS = {
     "Sigma_F": "paper filter input force covariance (N²), 2×2",
 }
 POSITIVE = {"average", "window", "iterations", "position_sigma_mm", "angle_sigma_deg",
-            "tau_sigma_mNm", "Sigma_F_mN2", "change_threshold", "process_tau_sigma_mNm", "process_force_sigma_mN",
+            "tau_sigma_mNm", "Sigma_F_mN2", "change_threshold", "jump_threshold", "process_tau_sigma_mNm",
             "prior_force_sigma_mN", "converge_threshold_mN"}
 
 
@@ -168,6 +170,8 @@ def _check_case_value(where: str, key: str, value):
     value = _check_type(where, value, kind)
     if key in POSITIVE and value <= 0:
         raise ConfigError(f"{where} must be positive, got {value!r}")
+    if key in ("jump_window", "process_force_sigma_mN") and value < 0:
+        raise ConfigError(f"{where} must be zero or positive, got {value!r}")
     if key == "filter" and value not in FILTERS:
         raise ConfigError(f"{where} must be one of {', '.join(FILTERS)}, got {value!r}")
     return value
@@ -369,7 +373,8 @@ def build_filter(case: Case, Q_filter: np.ndarray):
     W_tau = jnp.eye(n) * (p["process_tau_sigma_mNm"] * 1e-3) ** 2
     W_F = jnp.eye(2) * (p["process_force_sigma_mN"] * 1e-3) ** 2
     if p["filter"] == "recursive":
-        return est.RecursiveEKF(Q, W_tau, W_F, P_F0=P_F0)
+        return est.RecursiveEKF(Q, W_tau, W_F, P_F0=P_F0, jump_window=p["jump_window"],
+                                jump_threshold=p["jump_threshold"])
     if p["filter"] == "iterated":
         return est.IteratedEKF(Q, W_tau, W_F, P_F0=P_F0, iterations=p["iterations"])
     return est.UnscentedKF(Q, W_tau, W_F, P_F0=P_F0)
