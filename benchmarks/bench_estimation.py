@@ -1,4 +1,6 @@
-"""Monte Carlo throughput (trial-steps per second) and single-step EKF latency.
+"""Monte Carlo throughput (trial-steps per second) of every filter.
+
+Single-step latency is `benchmarks/bench_latency.py`.
 
 Run:  python benchmarks/bench_estimation.py [--trials 1024]
 """
@@ -46,17 +48,7 @@ def main():
         dt = time.perf_counter() - t
         print(f"| {name} | {n * scenario.num_steps / dt:,.0f} |", flush=True)
 
-    z = jnp.concatenate([robot.tip_pose(jnp.array([12e-3, 6e-3]), jnp.array([0.03, 0.03])),
-                         jnp.array([12e-3, 6e-3])])
-    solver = cf.estimation.FORWARD_ONLY_SOLVER
-    step = jax.jit(lambda z, F: cf.paper_ekf_step(robot, z, F, Q, Sigma_F, solver=solver)[:2])
-    jax.block_until_ready(step(z, jnp.zeros(2)))
-    times = []
-    for _ in range(200):
-        t = time.perf_counter()
-        jax.block_until_ready(step(z, jnp.zeros(2)))
-        times.append(time.perf_counter() - t)
-    print(f"\nsingle paper-EKF step (jitted, forward-only solver): median {np.median(times) * 1e6:.0f} us")
+    print("\nsingle-step latency (batch size 1, a real-time loop): python benchmarks/bench_latency.py")
 
 
 if __name__ == "__main__":

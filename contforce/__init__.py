@@ -7,6 +7,7 @@ ill-conditioned); set ``CONTFORCE_ENABLE_X64=0`` before import to opt out.
 from . import _precision as _precision  # noqa: F401  (enables x64 first)
 from ._results import RESULTS as RESULTS
 from .mechanics import (
+    FixedStepAdjoint as FixedStepAdjoint,
     LinearForceModel as LinearForceModel,
     PlanarTendonRobot as PlanarTendonRobot,
     RodSolution as RodSolution,

@@ -89,6 +89,58 @@ def test_reverse_mode_agrees_with_forward_mode():
             np.testing.assert_allclose(np.asarray(g_F), np.asarray(C[row]), rtol=1e-10, atol=1e-14)
 
 
+def test_fixed_step_adjoint_against_closed_form_in_both_modes():
+    """FixedStepAdjoint on y' = a y over [0, 1]: the value and its derivative in a by
+    forward and by reverse mode against exp(a), and the saved trajectory at ts."""
+    import diffrax as dfx
+
+    def solve(a, saveat=dfx.SaveAt(t1=True), steps=12, adjoint=cf.FixedStepAdjoint()):
+        return dfx.diffeqsolve(
+            dfx.ODETerm(lambda t, y, a: a * y), cf.UnrolledRungeKutta(), 0.0, 1.0, 1.0 / steps,
+            jnp.array(1.0), args=a, stepsize_controller=dfx.ConstantStepSize(),
+            adjoint=adjoint, saveat=saveat, max_steps=steps, throw=False,
+        )
+
+    a = jnp.array(-0.7)
+    final = lambda a: solve(a).ys[-1]  # noqa: E731
+    np.testing.assert_allclose(float(final(a)), np.exp(-0.7), rtol=1e-10)
+    np.testing.assert_allclose(float(jax.jacfwd(final)(a)), np.exp(-0.7), rtol=1e-9)
+    np.testing.assert_allclose(float(jax.grad(final)(a)), np.exp(-0.7), rtol=1e-9)
+    # second derivative, reverse over forward: d²/da² exp(a) = exp(a)
+    np.testing.assert_allclose(float(jax.grad(jax.jacfwd(final))(a)), np.exp(-0.7), rtol=1e-8)
+    ts = jnp.linspace(0.0, 1.0, 7)
+    sol = solve(a, dfx.SaveAt(ts=ts))
+    np.testing.assert_allclose(np.asarray(sol.ys), np.exp(-0.7 * np.asarray(ts)), rtol=1e-6)
+    # too few steps is reported, never a silently short solve
+    cut = dfx.diffeqsolve(
+        dfx.ODETerm(lambda t, y, a: a * y), cf.UnrolledRungeKutta(), 0.0, 1.0, 1.0 / 12,
+        jnp.array(1.0), args=a, stepsize_controller=dfx.ConstantStepSize(),
+        adjoint=cf.FixedStepAdjoint(), max_steps=6, throw=False,
+    )
+    assert cut.result == dfx.RESULTS.max_steps_reached
+    with pytest.raises(ValueError, match="max_steps"):
+        dfx.diffeqsolve(
+            dfx.ODETerm(lambda t, y, a: a * y), cf.UnrolledRungeKutta(), 0.0, 1.0, 1.0 / 12,
+            jnp.array(1.0), args=a, stepsize_controller=dfx.ConstantStepSize(),
+            adjoint=cf.FixedStepAdjoint(), max_steps=None,
+        )
+
+
+@pytest.mark.parametrize("adjoint", ["direct", "forward"])
+def test_every_adjoint_gives_the_same_jacobians(adjoint):
+    """J and C under the default FixedStepAdjoint equal those under diffrax's own
+    DirectAdjoint and ForwardMode (independent loop implementations)."""
+    import diffrax as dfx
+
+    other = {"direct": dfx.DirectAdjoint(), "forward": dfx.ForwardMode()}[adjoint]
+    taus, Fs = _random_loads(11, 4)
+    for tau, F in zip(jnp.asarray(taus), jnp.asarray(Fs)):
+        J, C = ROBOT.jacobians(tau, F)
+        J_o, C_o = ROBOT.jacobians(tau, F, solver=cf.ShootingSolver(ode_adjoint=other))
+        np.testing.assert_allclose(np.asarray(J), np.asarray(J_o), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(C), np.asarray(C_o), rtol=1e-12, atol=1e-14)
+
+
 def test_compliance_position_block_is_symmetric():
     """Maxwell–Betti reciprocity: ∂x/∂Fy = ∂y/∂Fx for a conservative elastic rod."""
     taus, Fs = _random_loads(6, 8)
@@ -287,3 +339,19 @@ def test_past_buckling_is_either_a_true_equilibrium_or_a_reported_failure():
             np.testing.assert_allclose(np.asarray(sol.tip_pose), y[:3], atol=1e-6)
         else:
             assert np.all(np.isnan(np.asarray(sol.tip_pose)))
+
+
+def test_newton_residual_derivatives_match_finite_differences():
+    """The shooting residual's custom JVP (value and slope from one integration) in u(0)
+    and in τ and F, against central differences."""
+    params = lambda t, f: (ROBOT, t, f, jnp.zeros(()))  # noqa: E731
+    residual = lambda u, t, f: shooting._newton_residual_fn(u, params(t, f), cf.ShootingSolver())  # noqa: E731
+    u, F = jnp.array(1.0), jnp.array([30.0, 30.0]) * MN
+    d_u, d_tau, d_F = jax.jacfwd(residual, argnums=(0, 1, 2))(u, TAU_PAPER, F)
+    h = 1e-6
+    fd_u = (residual(u + h, TAU_PAPER, F) - residual(u - h, TAU_PAPER, F)) / (2 * h)
+    fd_tau = [(residual(u, TAU_PAPER + h * e, F) - residual(u, TAU_PAPER - h * e, F)) / (2 * h) for e in jnp.eye(2)]
+    fd_F = [(residual(u, TAU_PAPER, F + h * e) - residual(u, TAU_PAPER, F - h * e)) / (2 * h) for e in jnp.eye(2)]
+    np.testing.assert_allclose(float(d_u), float(fd_u), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(d_tau), np.asarray(fd_tau), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(d_F), np.asarray(fd_F), rtol=1e-6)

@@ -30,9 +30,9 @@ import diffrax as dfx
 
 from ..mechanics import ShootingSolver
 
-#: The filters' default model solver: forward-mode-only derivatives (J and C), which
-#: makes a Monte Carlo about 1.2x faster on a CPU. Pass `solver=cf.ShootingSolver()` to a filter
-#: to differentiate through it in reverse mode (e.g. `jax.grad` of a Monte Carlo RMSE).
+#: The filters' default model solver: forward-mode-only derivatives (J and C). Pass
+#: `solver=cf.ShootingSolver()` to a filter to differentiate through it in reverse mode
+#: (e.g. `jax.grad` of a Monte Carlo RMSE); with `FixedStepAdjoint` that costs no speed.
 FORWARD_ONLY_SOLVER = ShootingSolver(ode_adjoint=dfx.ForwardMode())
 from ._paper_ekf import paper_ekf_step
 

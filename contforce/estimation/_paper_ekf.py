@@ -73,6 +73,12 @@ def paper_ekf_update(
     (2, 2) SI covariances (positive definite); `solver` a `ShootingSolver`.
 
     **Returns:** `(mean, cov)`, (7,) and (7, 7). Raises if the model solve fails.
+
+    Each call checks its inputs in Python and passes the robot and solver through
+    `equinox.filter_jit`, which costs more than the step itself. In a real-time loop,
+    jit the unchecked step once with everything but the measurement closed over,
+    `step = jax.jit(lambda z, F: paper_ekf_step(robot, z, F, Q, Sigma_F)[:2])`, or a
+    filter's `step` (`PaperEKF`); see `benchmarks/bench_latency.py`.
     """
     n = robot.num_tendons
     check_vector("z", z, 3 + n)

@@ -1,6 +1,6 @@
 """Mechanics: the robot model, its shooting solver, and exact J and C."""
 
-from ._integrator import UnrolledRungeKutta as UnrolledRungeKutta
+from ._integrator import FixedStepAdjoint as FixedStepAdjoint, UnrolledRungeKutta as UnrolledRungeKutta
 from ._linear import LinearForceModel as LinearForceModel
 from ._robot import PlanarTendonRobot as PlanarTendonRobot
 from ._shooting import (

@@ -1,10 +1,12 @@
-"""A fixed-step explicit Runge--Kutta solver for diffrax with its stages unrolled."""
+"""A fixed-step explicit Runge--Kutta solver for diffrax with its stages unrolled, and
+the adjoint that runs a fixed-step solve as one `lax.scan`."""
 
 from collections.abc import Callable
 from typing import ClassVar
 
 import diffrax as dfx
 import equinox as eqx
+import jax.lax as lax
 import jax.numpy as jnp
 import jax.tree_util as jtu
 import numpy as np
@@ -89,3 +91,50 @@ def _combine(y0, h, coefficients, stages):
         return y + h * increment
 
     return jtu.tree_map(leaf, y0, *[s for _, s in pairs])
+
+
+class FixedStepAdjoint(dfx.AbstractAdjoint):
+    """A diffrax adjoint for fixed-step solves that supports forward- and reverse-mode
+    autodiff (and their compositions) at the cost of a plain loop.
+
+    `diffrax.diffeqsolve` runs its steps in a while loop. Forward mode differentiates
+    any while loop, but reverse mode needs to know how many steps to store, so
+    `diffrax.DirectAdjoint` (the adjoint that supports both) runs a "bounded" loop:
+    nested scans with a conditional around every step, rounded up to a power of 16
+    steps. For a fixed number of steps none of that is needed. This adjoint runs the
+    solve as one `lax.scan` of exactly `max_steps` iterations; an iteration after the
+    solve has reached `t1` (none, when `max_steps` is the number of steps) is computed
+    and discarded by a select. `lax.scan` is differentiable in both modes, so this is
+    `DirectAdjoint`'s capability at the speed of `diffrax.ForwardMode`'s while loop.
+
+    Use it with `diffrax.ConstantStepSize` (or `StepTo`) and `max_steps` set to the
+    number of steps: with an adaptive step size it still works, but always costs
+    `max_steps` steps. Saving at `SaveAt(ts=...)` runs the inner save loop the same
+    way, `len(ts)` iterations per step.
+    """
+
+    def loop(self, *, solver, max_steps, throw, passed_solver_state, passed_controller_state, **kwargs):
+        del throw, passed_solver_state, passed_controller_state
+        if max_steps is None:
+            raise ValueError("FixedStepAdjoint needs a finite max_steps (the number of steps).")
+        return self._loop(
+            solver=solver,
+            max_steps=max_steps,
+            inner_while_loop=_scan_while_loop,
+            outer_while_loop=_scan_while_loop,
+            **kwargs,
+        )
+
+
+def _scan_while_loop(cond_fun, body_fun, init_val, *, max_steps, buffers=None, **kwargs):
+    """`lax.while_loop(cond_fun, body_fun, init_val)` with at most `max_steps`
+    iterations, as a `lax.scan` (differentiable in both modes): an iteration whose
+    condition is false leaves the carry unchanged."""
+    del buffers, kwargs  # the in-place buffers of equinox's loops: plain arrays here
+
+    def step(val, _):
+        keep = cond_fun(val)
+        new = body_fun(val)
+        return jtu.tree_map(lambda a, b: jnp.where(keep, a, b), new, val), None
+
+    return lax.scan(step, init_val, length=max_steps)[0]

@@ -11,13 +11,17 @@ Design (see also the README):
   length $\sigma \in [0, 1]$ with $ds = \ell\,d\sigma$, so that the integration
   interval is static even when the robot's length is a traced parameter.
 - The ODE solver is a fixed-step, stage-unrolled explicit Runge--Kutta method
-  (`UnrolledRungeKutta`, Tsit5 by default) under `diffrax.DirectAdjoint`, which
-  supports both forward- and reverse-mode autodiff (and their compositions).
-- The root find is optimistix's Newton. Its iterations integrate under the fast,
-  forward-only `diffrax.ForwardMode` (Newton only linearises in u(0)); the root's
-  derivative comes from the implicit function theorem in a custom JVP whose residual
-  is integrated under `DirectAdjoint`, so derivatives never unroll the Newton
-  iterations and both `jax.jacfwd` and `jax.grad` work to any order.
+  (`UnrolledRungeKutta`, Tsit5 by default) under `FixedStepAdjoint`, which runs the
+  fixed number of steps as one `lax.scan` and so supports both forward- and
+  reverse-mode autodiff (and their compositions) at the cost of a plain loop.
+- The root find is optimistix's Newton. Its iterations integrate under the
+  forward-only `diffrax.ForwardMode` (Newton only linearises in u(0)), and a custom
+  JVP on the residual gives Newton its value and slope from one integration.
+- The derivative at the root is the implicit function theorem, in a custom JVP
+  (`_solve_at_root`) that needs one integration whatever the number of tangent
+  directions: forward mode in the parameters of a function whose value already
+  carries the slopes in u(0). Derivatives never unroll the Newton iterations, and
+  `jax.jacfwd` and `jax.grad` work to any order.
 - Newton starts from the exact moment balance about the base,
   $EI\,u(0) = \sum_k \tau_k + M + x_L F_y - y_L F_x$, evaluated at the unloaded
   (piecewise-constant-curvature) tip $(x_L, y_L)$: a first-order-accurate guess in $F$.
@@ -39,7 +43,7 @@ from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._results import RESULTS
-from ._integrator import UnrolledRungeKutta
+from ._integrator import FixedStepAdjoint, UnrolledRungeKutta
 from ._robot import PlanarTendonRobot
 
 
@@ -61,12 +65,13 @@ class ShootingSolver(eqx.Module):
     - `newton_adjoint`: the diffrax adjoint of the integrations inside the Newton
         iterations. These are never differentiated by the user (the root's derivative
         comes from the implicit function theorem), only linearised in u(0) by Newton, so
-        the fast forward-only `diffrax.ForwardMode()` is the default.
+        the forward-only `diffrax.ForwardMode()` is the default.
     - `ode_adjoint`: the diffrax adjoint of every integration that user-level autodiff
-        sees: the final integration at the root and the residual linearised by the
-        implicit function theorem. `diffrax.DirectAdjoint()` (default) supports
-        `jax.jacfwd`, `jax.grad` and their compositions (e.g. `jax.grad` of a function
-        of J and C).
+        sees: the integration at the root, with the implicit function theorem's
+        tangents. `FixedStepAdjoint()` (default) supports `jax.jacfwd`, `jax.grad` and
+        their compositions (e.g. `jax.grad` of a function of J and C);
+        `diffrax.DirectAdjoint()` does too, several times slower;
+        `diffrax.ForwardMode()` supports forward mode only.
     """
 
     ode_solver: dfx.AbstractSolver = UnrolledRungeKutta()
@@ -74,7 +79,7 @@ class ShootingSolver(eqx.Module):
     root_finder: optx.AbstractRootFinder = optx.Newton(rtol=1e-10, atol=1e-10)
     max_newton_steps: int = eqx.field(static=True, default=20)
     newton_adjoint: dfx.AbstractAdjoint = dfx.ForwardMode()
-    ode_adjoint: dfx.AbstractAdjoint = dfx.DirectAdjoint()
+    ode_adjoint: dfx.AbstractAdjoint = FixedStepAdjoint()
 
     def __check_init__(self):
         if self.steps_per_segment < 1:
@@ -180,7 +185,7 @@ def _integrate(
             stepsize_controller=dfx.ConstantStepSize(),
             adjoint=solver.ode_adjoint if adjoint is None else adjoint,
             saveat=saveat,
-            max_steps=n + 1,
+            max_steps=n,
             throw=False,
         )
         ok = ok & (sol.result == dfx.RESULTS.successful)
@@ -228,18 +233,59 @@ def _initial_guess(robot, tau, F, moment):
     return (jnp.sum(tau) + moment + x_l * F[1] - y_l * F[0]) / robot.EI
 
 
+def _residual_and_pose(u0, params, solver, adjoint):
+    robot, tau, F, moment = params
+    residual, pose, ok, _ = _integrate(u0, robot, tau, F, moment, solver, adjoint=adjoint)
+    return (residual, pose), ok
+
+
+def _with_slope(u0, params, solver, adjoint):
+    """`(residual, pose)` at `u0` and their derivatives in u(0), from one integration
+    (a forward-mode pass with a unit tangent in u(0), i.e. the variational equation
+    integrated alongside the rod)."""
+    primal, slope, ok = jax.jvp(
+        lambda u: _residual_and_pose(u, params, solver, adjoint),
+        (u0,),
+        (jnp.ones_like(u0),),
+        has_aux=True,
+    )
+    return (primal, slope), ok
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def _newton_residual_fn(u0, params, solver):
+    return _residual_and_pose(u0, params, solver, solver.newton_adjoint)[0][0]
+
+
+def _newton_residual_jvp(solver, primals, tangents):
+    """Newton linearises the residual in u(0) once per iteration. This rule makes that
+    one integration (value and slope together) instead of a primal pass followed by a
+    tangent pass: under `jax.linearize` the unit-tangent pass is all primal work, and
+    the linear map left is a multiplication by the slope. (Newton never differentiates
+    in the parameters; should anything else, their tangent costs a second pass.)"""
+    u0, params = primals
+    u0_dot, params_dot = tangents
+    ((residual, _), (r_u, _)), _ = _with_slope(u0, params, solver, solver.newton_adjoint)
+    residual_dot = r_u * _instantiate(u0_dot, u0)
+    if not all(
+        isinstance(t, SymbolicZero)
+        for t in jax.tree_util.tree_leaves(params_dot, is_leaf=lambda t: isinstance(t, SymbolicZero))
+    ):
+        _, r_p = jax.jvp(
+            lambda p: _residual_and_pose(u0, p, solver, solver.newton_adjoint)[0][0],
+            (params,),
+            (_instantiate(params_dot, params),),
+        )
+        residual_dot = residual_dot + r_p
+    return residual, residual_dot
+
+
+_newton_residual_fn.defjvp(_newton_residual_jvp, symbolic_zeros=True)
+
+
 def _newton_residual(u0, args):
     robot, tau, F, moment, solver = args
-    residual, _, _, _ = _integrate(
-        u0, robot, tau, F, moment, solver, adjoint=solver.newton_adjoint
-    )
-    return residual
-
-
-def _differentiable_residual(u0, params, solver):
-    robot, tau, F, moment = params
-    residual, _, _, _ = _integrate(u0, robot, tau, F, moment, solver)
-    return residual
+    return _newton_residual_fn(u0, (robot, tau, F, moment), solver)
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(0,))
@@ -263,24 +309,63 @@ def _base_curvature(solver: ShootingSolver, params, guess):
     return root.value, converged, max_steps_reached, root.stats["num_steps"]
 
 
+def _tangents_at_root(solver, params, params_dot, u_star):
+    r"""The implicit function theorem at the root, from one integration.
+
+    $R(u^*(p), p) = 0 \Rightarrow \dot u^* = -R_p\dot p / R_u$ and
+    $\dot{\text{pose}} = \text{pose}_p\dot p + \text{pose}_u\dot u^*$. The pass is
+    forward mode in $p$ (tangent $\dot p$) of a function whose value already carries
+    the slopes $R_u$, $\text{pose}_u$ (a unit tangent in u(0)); everything is
+    integrated under `solver.ode_adjoint`, so the rule is linear in $\dot p$ and itself
+    differentiable in both modes (`jax.grad`, higher derivatives).
+
+    Returns `((residual, pose, ok), (u_dot, residual_dot, pose_dot))`.
+    """
+    adjoint = solver.ode_adjoint
+    ((residual, pose), (r_u, pose_u)), ((r_p, pose_p), _), ok = jax.jvp(
+        lambda p: _with_slope(u_star, p, solver, adjoint),
+        (params,),
+        (_instantiate(params_dot, params),),
+        has_aux=True,
+    )
+    u_dot = -r_p / r_u
+    pose_dot = pose_p + pose_u * u_dot
+    return (residual, pose, ok), (u_dot, r_p + r_u * u_dot, pose_dot)
+
+
 @_base_curvature.defjvp
 def _base_curvature_jvp(solver, primals, tangents):
-    r"""Implicit function theorem: $R(u^*(p), p) = 0 \Rightarrow
-    \dot u^* = -R_u^{-1} R_p \dot p$, with $R$ integrated under `solver.ode_adjoint`
-    so that this rule is itself differentiable in both modes (higher derivatives)."""
     params, guess = primals
     params_dot, _ = tangents
     out = _base_curvature(solver, params, guess)
-    u_star = out[0]
-    _, linear = jax.linearize(
-        lambda u, p: _differentiable_residual(u, p, solver), u_star, params
+    _, (u_dot, _, _) = _tangents_at_root(solver, params, params_dot, out[0])
+    return out, (u_dot, *_float0(out[1:]))
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _solve_at_root(solver: ShootingSolver, params, guess):
+    """`(u*, residual, pose, integrated, converged, max_steps_reached, num_steps)`: the
+    root, the rod integrated at it, and whether that integration and Newton succeeded. Its derivative (`_tangents_at_root`) costs one
+    integration, whatever the number of tangent directions (`jax.jacfwd` batches them)."""
+    u_star, *status = _base_curvature(solver, params, guess)
+    (residual, pose), ok = _residual_and_pose(u_star, params, solver, solver.ode_adjoint)
+    return (u_star, residual, pose, ok, *status)
+
+
+@_solve_at_root.defjvp
+def _solve_at_root_jvp(solver, primals, tangents):
+    params, guess = primals
+    params_dot, _ = tangents
+    u_star, *status = _base_curvature(solver, params, guess)
+    (residual, pose, ok), (u_dot, residual_dot, pose_dot) = _tangents_at_root(
+        solver, params, params_dot, u_star
     )
-    zero_params = jax.tree_util.tree_map(jnp.zeros_like, params)
-    r_u = linear(jnp.ones_like(u_star), zero_params)
-    r_p_dot = linear(jnp.zeros_like(u_star), _instantiate(params_dot, params))
-    u_dot = -r_p_dot / r_u
-    float0 = lambda x: np.zeros(jnp.shape(x), dtype=jax.dtypes.float0)  # noqa: E731
-    return out, (u_dot, float0(out[1]), float0(out[2]), float0(out[3]))
+    primal_out = (u_star, residual, pose, ok, *status)
+    return primal_out, (u_dot, residual_dot, pose_dot, *_float0((ok, *status)))
+
+
+def _float0(xs):
+    return tuple(np.zeros(jnp.shape(x), dtype=jax.dtypes.float0) for x in xs)
 
 
 def _instantiate(tangent, primal):
@@ -348,12 +433,13 @@ def solve_rod(
         guess = jnp.asarray(u0, dtype=tau.dtype)
         if guess.shape != ():
             raise ValueError(f"u0 must be a scalar (1/m), got shape {guess.shape}")
-    u0_star, newton_ok, newton_max_steps, num_steps = _base_curvature(
+    u0_star, residual, pose, ok, newton_ok, newton_max_steps, num_steps = _solve_at_root(
         solver, (robot, tau, F, moment), guess
     )
-    residual, pose, ok, curves = _integrate(
-        u0_star, robot, tau, F, moment, solver, curve_points
-    )
+    curves = None
+    if curve_points is not None:
+        _, _, curve_ok, curves = _integrate(u0_star, robot, tau, F, moment, solver, curve_points)
+        ok = ok & curve_ok
     finite = jnp.all(jnp.isfinite(pose)) & jnp.isfinite(u0_star) & jnp.isfinite(residual)
     result = RESULTS.where(
         newton_ok,

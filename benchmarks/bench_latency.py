@@ -1,0 +1,102 @@
+"""Single-step latency of the filters, as a real-time loop would call them.
+
+One measurement at a time: the jitted `filter.step` is called on the paper's test-1
+measurements (one trial, seed 0), the force estimate fed back each step, and every
+call timed to its result (`jax.block_until_ready`). This is the 5 kHz real-time case:
+batch size 1, nothing to overlap with.
+
+JAX's CPU client runs each call on a worker thread by default ("async dispatch"), so
+that Python can queue more work while it runs. A real-time loop has no more work to
+queue; it waits for every result, and the hand-off to the worker thread and back costs
+more than the step itself on a busy 2-core machine. The flag that runs calls inline,
+`jax_cpu_enable_async_dispatch`, is read once, when JAX's CPU backend starts, so each
+setting is measured in its own process.
+
+Run:  python benchmarks/bench_latency.py [--dispatch both|async|sync] [--repeats 20]
+"""
+
+import argparse
+import subprocess
+import sys
+import time
+
+
+def measure(dispatch: str, repeats: int) -> None:
+    import jax
+
+    if dispatch == "sync":
+        # Before the first computation: the CPU backend reads it when it starts.
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
+    import jax.numpy as jnp
+    import numpy as np
+
+    import contforce as cf
+
+    robot = cf.PlanarTendonRobot()
+    Q = jnp.diag(jnp.array([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6]))
+    Sigma_F = jnp.eye(2) * 1e-4
+    W_tau, W_F = jnp.eye(2) * (0.5e-3) ** 2, jnp.eye(2) * (2e-3) ** 2
+    scenario = cf.paper_test1()
+    z_true, _ = cf.simulation.true_measurements(robot, scenario)
+    zs = cf.simulation.simulate_measurements(jax.random.key(0), z_true, Q)
+    filters = {
+        "paper EKF": cf.PaperEKF(Q, Sigma_F),
+        "recursive EKF": cf.RecursiveEKF(Q, W_tau, W_F),
+        "recursive EKF, jump test (M = 30)": cf.RecursiveEKF(Q, W_tau, 0 * W_F, jump_window=30),
+        "iterated EKF (3 iterations)": cf.IteratedEKF(Q, W_tau, W_F),
+        "UKF": cf.UnscentedKF(Q, W_tau, W_F),
+    }
+    print(f"dispatch: {dispatch} (jax_cpu_enable_async_dispatch={dispatch != 'sync'}), "
+          f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}")
+    print("| filter | median µs | 90th percentile µs | 99th percentile µs |")
+    print("|---|---|---|---|")
+    for name, filt in filters.items():
+        step = jax.jit(lambda state, z, filt=filt: filt.step(robot, state, z))
+        state = filt.init(robot, zs[0])
+        jax.block_until_ready(step(state, zs[0]))  # compile
+        times = []
+        for _ in range(repeats):
+            state = filt.init(robot, zs[0])
+            for z in zs:
+                t = time.perf_counter()
+                state, out = step(state, z)
+                jax.block_until_ready(out)
+                times.append(time.perf_counter() - t)
+            if not bool(out.ok):
+                raise RuntimeError(f"{name}: a model solve failed in the timed run")
+        us = np.asarray(times) * 1e6
+        print(f"| {name} | {np.median(us):.0f} | {np.percentile(us, 90):.0f} | "
+              f"{np.percentile(us, 99):.0f} |", flush=True)
+
+    # The checked public function, for comparison: its input checks run in Python.
+    F_prev = jnp.zeros(2)
+    cf.paper_ekf_update(robot, zs[0], F_prev, Q, Sigma_F)
+    times = []
+    for z in zs:
+        t = time.perf_counter()
+        mean, cov = cf.paper_ekf_update(robot, z, F_prev, Q, Sigma_F)
+        jax.block_until_ready(cov)
+        times.append(time.perf_counter() - t)
+        F_prev = mean[5:]
+    print(f"| cf.paper_ekf_update (input checks in Python) | {np.median(times) * 1e6:.0f} | "
+          f"{np.percentile(times, 90) * 1e6:.0f} | {np.percentile(times, 99) * 1e6:.0f} |")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dispatch", choices=["both", "async", "sync"], default="both")
+    parser.add_argument("--repeats", type=int, default=20, help="runs over the 100 steps")
+    args = parser.parse_args()
+    if args.dispatch != "both":
+        measure(args.dispatch, args.repeats)
+        return
+    for dispatch in ("async", "sync"):
+        subprocess.run(
+            [sys.executable, __file__, "--dispatch", dispatch, "--repeats", str(args.repeats)],
+            check=True,
+        )
+        print()
+
+
+if __name__ == "__main__":
+    main()
