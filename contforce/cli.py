@@ -69,7 +69,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from .sweep import load_config, run_sweep
 
     config = load_config(args.config, trials=args.trials, seed=args.seed)
-    run_sweep(config, args.out, progress=None if not args.no_progress else False)
+    run_sweep(config, args.out, progress=None if not args.no_progress else False, devices=args.devices)
     print(f"contforce: results in {args.out}/ (summary.csv, results.zarr, plots/)")
     return 0
 
@@ -173,6 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--trials", type=int, default=None, help="override [sweep] trials")
     sweep.add_argument("--seed", type=int, default=None, help="override [sweep] seed")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sweep.add_argument("--devices", type=int, default=None, metavar="N",
+                       help="shard trials over the first N JAX devices (default: all); the results "
+                       "do not depend on it")
 
     est = sub.add_parser(
         "estimate", help="estimate the tip force from a recorded log (CSV)",

@@ -1,4 +1,64 @@
+"""Test-suite set-up: fast by construction.
+
+- **A persistent compilation cache for the run.** Unless `JAX_COMPILATION_CACHE_DIR` is
+  already set (then that cache is used, and kept), a fresh temporary folder is made
+  for this run and removed at its end. It is set in the environment before JAX is
+  imported, so the test process, its pytest-xdist workers, the few `contforce`
+  subprocesses and the notebook kernels all share it: a program compiled by one of
+  them is loaded, not compiled again, by the others.
+- **Four CPU devices** (`jax_num_cpu_devices`, also in the environment), so that
+  sharding over several devices is tested in-process; everything else runs on device
+  0. The subprocesses and kernels get the same four devices, because the device count
+  is part of a compiled program's cache key: with it they load what the tests compiled.
+- **In-process command line.** `run_cli([...])` runs `contforce.cli.main` and returns
+  `(status, stdout, stderr)`; only a few end-to-end tests start real subprocesses.
+"""
+
+import atexit
 import os
+import shutil
 import sys
+import tempfile
+
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _CACHE = tempfile.mkdtemp(prefix="contforce-test-jax-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
+    # Only the process that made it removes it (xdist workers inherit the variable).
+    atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+# Cache everything but trivial programs (the default keeps only those over 1 s).
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+NUM_DEVICES = 4
+os.environ["JAX_NUM_CPU_DEVICES"] = str(NUM_DEVICES)
+
+import jax  # noqa: E402
+
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+jax.config.update("jax_num_cpu_devices", NUM_DEVICES)
 
 sys.path.insert(0, os.path.dirname(__file__))
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """Run the command line in this process: `run_cli("sweep", cfg, "--out", d)` returns
+    `(status, stdout, stderr)`, exactly what the console script would print."""
+    from contforce.cli import main
+
+    def run(*args):
+        capsys.readouterr()  # drop anything printed before
+        status = main([str(a) for a in args])
+        out, err = capsys.readouterr()
+        return status, out, err
+
+    return run
+
+
+@pytest.fixture(scope="session")
+def subprocess_env():
+    """The environment of the end-to-end subprocesses: this checkout on the path and
+    the run's compilation cache."""
+    return dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import contforce as cf
+from helpers import DEVICE_BATCH
 
 ROBOT = cf.PlanarTendonRobot()
 TAU = np.array([12e-3, 6e-3])
@@ -135,7 +136,8 @@ def _short_scenario():
 def test_monte_carlo_is_reproducible_across_batch_sizes():
     filt = cf.PaperEKF(Q, SIGMA_F)
     runs = [
-        cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=n, seed=3, batch_size=b, device_batch=8)
+        cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=n, seed=3, batch_size=b,
+                       device_batch=DEVICE_BATCH)
         for n, b in ((64, 1), (64, 7), (64, 64), (70, 13))
     ]
     # Trial i's noise depends only on (seed, i), and every compiled call has the same
@@ -143,7 +145,8 @@ def test_monte_carlo_is_reproducible_across_batch_sizes():
     for other in runs[1:]:
         np.testing.assert_array_equal(other.F_est[:64], runs[0].F_est)
         np.testing.assert_array_equal(other.F_cov[:64], runs[0].F_cov)
-    different = cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=64, seed=4)
+    different = cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=64, seed=4,
+                               device_batch=DEVICE_BATCH)
     assert np.max(np.abs(different.F_est - runs[0].F_est)) > 1e-4
 
 
@@ -162,23 +165,27 @@ def test_failed_solves_are_masked_and_counted():
     assert metrics["solver_failures"] == 1 and np.isfinite(metrics["final_rmse"])
 
 
+@pytest.mark.xdist_group("paper")
 def test_paper_test2_needs_the_better_sensor():
     """Paper §IV: test 2 (force along the stiff direction) converges poorly with Q and
     converges with the 100-average sensor and Q/100."""
     s2 = cf.paper_test2()
-    poor = cf.monte_carlo(ROBOT, s2, cf.PaperEKF(Q, SIGMA_F), Q, num_trials=48, seed=0)
-    good = cf.monte_carlo(ROBOT, s2, cf.PaperEKF(Q / 100, SIGMA_F), Q, num_trials=48, seed=0, num_average=100)
+    kw = dict(num_trials=48, seed=0, device_batch=DEVICE_BATCH)
+    poor = cf.monte_carlo(ROBOT, s2, cf.PaperEKF(Q, SIGMA_F), Q, **kw)
+    good = cf.monte_carlo(ROBOT, s2, cf.PaperEKF(Q / 100, SIGMA_F), Q, num_average=100, **kw)
     assert good.metrics["final_rmse"] * 4 < poor.metrics["final_rmse"]
     assert good.metrics["final_rmse"] < 15e-3
     assert poor.metrics["solver_failures"] == 0 and good.metrics["solver_failures"] == 0
 
 
+@pytest.mark.xdist_group("paper")
 def test_paper_test1_error_falls_and_the_better_sensor_gives_smaller_flatter_ellipses():
     """Paper §IV, test 1: the force error falls over the run; with the 10-average
     sensor and Q/10 the reported force ellipses are smaller and flatter."""
     s1 = cf.paper_test1()
-    base = cf.monte_carlo(ROBOT, s1, cf.PaperEKF(Q, SIGMA_F), Q, num_trials=48, seed=0)
-    better = cf.monte_carlo(ROBOT, s1, cf.PaperEKF(Q / 10, SIGMA_F), Q, num_trials=48, seed=0, num_average=10)
+    kw = dict(num_trials=48, seed=0, device_batch=DEVICE_BATCH)
+    base = cf.monte_carlo(ROBOT, s1, cf.PaperEKF(Q, SIGMA_F), Q, **kw)
+    better = cf.monte_carlo(ROBOT, s1, cf.PaperEKF(Q / 10, SIGMA_F), Q, num_average=10, **kw)
     rmse = base.metrics["rmse"]
     assert rmse[-10:].mean() < 0.5 * rmse[10:15].mean()  # the jump is forgotten
 

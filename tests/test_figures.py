@@ -1,9 +1,5 @@
 """`contforce figures` and the plotting functions."""
 
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import matplotlib
 
@@ -17,14 +13,12 @@ from matplotlib.image import imread
 import contforce as cf
 import contforce.plot as cfp
 
-HERE = Path(__file__).parent
+pytestmark = pytest.mark.xdist_group("figures")  # one worker: the tests share compilations
 
 
-def test_figures_command_writes_six_pngs(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(HERE.parent))
-    res = subprocess.run([sys.executable, "-m", "contforce.cli", "figures", "--out", str(tmp_path / "f")],
-                         capture_output=True, text=True, env=env, timeout=900)
-    assert res.returncode == 0, res.stderr
+def test_figures_command_writes_six_pngs(tmp_path, run_cli):
+    status, _, err = run_cli("figures", "--out", tmp_path / "f")
+    assert status == 0, err
     for i in range(3, 9):
         img = imread(tmp_path / "f" / f"fig{i}.png")
         assert img.ndim == 3 and img.shape[0] > 300 and img.shape[1] > 300

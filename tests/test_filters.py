@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import contforce as cf
+from helpers import DEVICE_BATCH
 
 ROBOT = cf.PlanarTendonRobot()
 Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
@@ -129,26 +130,32 @@ def test_adaptive_window_is_batch_least_squares_and_cuts_at_a_jump():
         np.testing.assert_allclose(np.asarray(steps.F_cov[t]), cov, rtol=1e-8)
 
 
+@pytest.mark.xdist_group("adaptive")
 def test_adaptive_window_reaches_the_bound_in_the_paper_cases():
     """The issue's target: within 2x of the trajectory Cramér–Rao bound at the last
     step in all four cases (it measures 0.9-1.05x; a 50-step sliding window, 2.2x in
-    test 1, fails this), with a consistent covariance (final NEES near 2)."""
+    test 1, fails this), with a consistent covariance (final NEES near 2). Guards the
+    change-point window: a window that fails to cut at test 1's jump or test 2's ramp
+    is biased (2.2x and more), one that cuts too often or reports the wrong covariance
+    is overconfident (NEES far above 6). 16 trials decide both (the RMSE's sampling
+    error is about 13 %, so 1.6 is over 4 of them above the measured ratios)."""
     for scenario, N, static_from in [(cf.paper_test1(), 1, 10), (cf.paper_test1(), 10, 10),
                                      (cf.paper_test2(), 1, 50), (cf.paper_test2(), 100, 50)]:
         bound = float(jnp.sqrt(jnp.trace(cf.scenario_force_crlb(ROBOT, scenario, Q / N, static_from))))
-        m = cf.monte_carlo(ROBOT, scenario, cf.AdaptiveWindowMAP(Q / N), Q, num_trials=32, seed=3,
-                           num_average=N).metrics
+        m = cf.monte_carlo(ROBOT, scenario, cf.AdaptiveWindowMAP(Q / N), Q, num_trials=16, seed=3,
+                           num_average=N, device_batch=DEVICE_BATCH).metrics
         assert m["final_rmse"] / bound < 1.6, (N, m["final_rmse"] / bound)
         assert 1.0 < m["final_nees"] < 6.0, (N, m["final_nees"])
 
 
+@pytest.mark.xdist_group("jump")
 def test_recursive_ekf_with_the_jump_test_is_consistent_in_test_1():
     """The issue's NEES test. With W_F = 0 and the Willsky-Jones jump test, the
     recursive EKF's mean NEES lies within its 95 % chi-square bounds at nearly every
     step 20-99 of test 1 (with Q and with Q/10), and its final error is within 2x of
     the bound with Q (test 1 and 2) and with Q/100 (test 2). The random-walk EKF (W_F = (2 mN)^2) is conservative
     there: its NEES sits below the lower bound once the force has settled."""
-    kw = dict(num_trials=64, seed=5)
+    kw = dict(num_trials=64, seed=5, device_batch=DEVICE_BATCH)
     for scenario, N, static_from in [(cf.paper_test1(), 1, 10), (cf.paper_test1(), 10, 10),
                                      (cf.paper_test2(), 1, 50), (cf.paper_test2(), 100, 50)]:
         bound = float(jnp.sqrt(jnp.trace(cf.scenario_force_crlb(ROBOT, scenario, Q / N, static_from))))
@@ -231,39 +238,48 @@ def test_trajectory_bounds_of_the_paper_cases():
 
 def test_a_static_force_filter_approaches_the_n_measurement_bound_from_above():
     """With τ and F static, the full-window MAP's error covariance over many trials
-    approaches force_crlb(..., N) and does not beat it, and it reports that covariance."""
-    T = 40
+    approaches force_crlb(..., N) and does not beat it, and it reports that covariance.
+    Guards the window's Gauss–Newton and its Schur-complement covariance on the real
+    robot; 20 steps show it as well as the paper's 100 (200 trials: ±15 %)."""
+    T = 20
     F = np.array([0.02, 0.02])
     scenario = cf.Scenario(jnp.tile(jnp.asarray(TAU), (T, 1)), jnp.tile(jnp.asarray(F), (T, 1)))
     bound = np.asarray(cf.force_crlb(ROBOT, TAU, F, Q, T))
     res = cf.monte_carlo(ROBOT, scenario, cf.SlidingWindowMAP(Q, window=T, iterations=3), Q,
-                         num_trials=200, seed=1)
+                         num_trials=200, seed=1, device_batch=4 * DEVICE_BATCH)
     emp = np.trace(np.cov(res.error[:, -1].T))
     reported = np.trace(res.F_cov[:, -1].mean(axis=0))
     assert 0.75 < emp / np.trace(bound) < 1.4  # ±15 % sampling error (200 trials)
     assert 0.95 < reported / np.trace(bound) < 1.05
 
 
+PAPER_FILTERS = {
+    "paper": lambda N: cf.PaperEKF(Q / N, np.eye(2) * 1e-4),
+    "recursive": lambda N: cf.RecursiveEKF(Q / N, W_TAU, W_F),
+    "jump": lambda N: cf.RecursiveEKF(Q / N, W_TAU, 0 * W_F, jump_window=30),
+    "iterated": lambda N: cf.IteratedEKF(Q / N, W_TAU, W_F),
+    "unscented": lambda N: cf.UnscentedKF(Q / N, W_TAU, W_F),
+    "window": lambda N: cf.SlidingWindowMAP(Q / N, window=50),
+    "adaptive": lambda N: cf.AdaptiveWindowMAP(Q / N),
+}
+
+
 @pytest.mark.parametrize(
-    "case", ["fig5", "fig6", "fig7", "fig8"]
+    "name", [pytest.param(name, marks=pytest.mark.xdist_group(name)) for name in PAPER_FILTERS]
 )
-def test_every_filter_runs_on_the_paper_cases(case):
-    scenario = cf.paper_test1() if case in ("fig5", "fig6") else cf.paper_test2()
-    N = {"fig5": 1, "fig6": 10, "fig7": 1, "fig8": 100}[case]
-    filters = [
-        cf.PaperEKF(Q / N, np.eye(2) * 1e-4),
-        cf.RecursiveEKF(Q / N, W_TAU, W_F),
-        cf.RecursiveEKF(Q / N, W_TAU, 0 * W_F, jump_window=30),
-        cf.IteratedEKF(Q / N, W_TAU, W_F),
-        cf.UnscentedKF(Q / N, W_TAU, W_F),
-        cf.SlidingWindowMAP(Q / N, window=50),
-        cf.AdaptiveWindowMAP(Q / N),
-    ]
-    for filt in filters:
-        res = cf.monte_carlo(ROBOT, scenario, filt, Q, num_trials=4, seed=0, num_average=N)
+def test_every_filter_runs_on_the_paper_cases(name):
+    """Each filter on all four paper cases (figs. 5-8): finite, sensible estimates of
+    the right shape, and the failure count is what the per-step flags say. One test per
+    filter, so the filters compile in parallel; the four cases share one compilation."""
+    for case in ("fig5", "fig6", "fig7", "fig8"):
+        scenario = cf.paper_test1() if case in ("fig5", "fig6") else cf.paper_test2()
+        N = {"fig5": 1, "fig6": 10, "fig7": 1, "fig8": 100}[case]
+        filt = PAPER_FILTERS[name](N)
+        res = cf.monte_carlo(ROBOT, scenario, filt, Q, num_trials=DEVICE_BATCH, seed=0, num_average=N,
+                             device_batch=DEVICE_BATCH)
         m = res.metrics
-        assert np.isfinite(m["final_rmse"]) and m["final_rmse"] < 0.2, type(filt).__name__
-        assert res.F_est.shape == (4, 100, 2)
+        assert np.isfinite(m["final_rmse"]) and m["final_rmse"] < 0.2, (case, type(filt).__name__)
+        assert res.F_est.shape == (DEVICE_BATCH, 100, 2)
         # the failure count is what the per-step flags say
         assert m["solver_failures"] == int((~res.ok).sum())
 

@@ -1,13 +1,10 @@
 """Sensor-accuracy studies: the bound against NumPy, gradients against finite
 differences, the required-accuracy solve against its target, the allocation, and
-`contforce sensors` in a subprocess."""
+`contforce sensors` (in-process, through `contforce.cli.main`)."""
 
 import csv
 import math
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -16,6 +13,8 @@ import optimistix as optx
 import pytest
 
 import contforce as cf
+
+pytestmark = pytest.mark.xdist_group("sensors")  # one worker: the tests share compilations
 
 ROBOT = cf.PlanarTendonRobot()
 TAU = jnp.array([12e-3, 6e-3])
@@ -125,34 +124,28 @@ def test_allocation_keeps_the_budget_and_beats_every_nearby_split():
 
 
 def test_monte_carlo_rmse_gradient_matches_finite_differences():
-    """d(RMSE)/dσ through the filter and the solver, common random numbers."""
+    """d(RMSE)/dσ through the filter and the solver, common random numbers. One compiled
+    forward-mode pass gives both the value (for the finite differences) and the
+    directional derivative (the columns that jax.jacfwd batches)."""
     scenario = cf.paper_test2(num_steps=12)
     sig = jnp.array([1e-3, 1e-3, math.radians(1.0), 1e-3, 1e-3])
     make = lambda Q: cf.PaperEKF(Q, jnp.eye(2) * 1e-4)
-    f = jax.jit(lambda s: cf.monte_carlo_rmse(ROBOT, scenario, make, s, num_trials=8, num_average=100))
-    grad = jax.jit(jax.jacfwd(lambda s: cf.monte_carlo_rmse(ROBOT, scenario, make, s, num_trials=8,
-                                                             num_average=100)))(sig)
+    rmse = lambda s: cf.monte_carlo_rmse(ROBOT, scenario, make, s, num_trials=8, num_average=100)
+    jvp = jax.jit(lambda s, v: jax.jvp(rmse, (s,), (v,)))
     for i in range(5):
+        e = jnp.zeros(5).at[i].set(1.0)
+        _, grad_i = jvp(sig, e)
         h = 1e-6 * float(sig[i])
-        fd = (float(f(sig.at[i].add(h))) - float(f(sig.at[i].add(-h)))) / (2 * h)
-        assert float(grad[i]) == pytest.approx(fd, rel=1e-4)
+        fd = (float(jvp(sig + h * e, e)[0]) - float(jvp(sig - h * e, e)[0])) / (2 * h)
+        assert float(grad_i) == pytest.approx(fd, rel=1e-4)
 
 
-HERE = Path(__file__).parent
-
-
-def _run(*args):
-    env = dict(os.environ, PYTHONPATH=str(HERE.parent))
-    return subprocess.run([sys.executable, "-m", "contforce.cli", *map(str, args)], capture_output=True,
-                          text=True, env=env, timeout=600)
-
-
-def test_sensors_command_writes_the_study(tmp_path):
+def test_sensors_command_writes_the_study(tmp_path, run_cli):
     cfg = tmp_path / "s.toml"
     cfg.write_text("[sensors]\nmc_trials = 0\ngrid_points = 7\ntarget_force_sigma_mN = 5.0\n")
     out = tmp_path / "study"
-    res = _run("sensors", cfg, "--out", out)
-    assert res.returncode == 0, res.stderr
+    status, _, err = run_cli("sensors", cfg, "--out", out)
+    assert status == 0, err
     with open(out / "sensitivities.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["sensor"] for r in rows] == ["x", "y", "theta", "tau1", "tau2"]
@@ -162,9 +155,9 @@ def test_sensors_command_writes_the_study(tmp_path):
     assert len(grid) == 49
     for name in ("bound_map.png", "sensitivities.png", "directions.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
-    assert "allocation.csv" in os.listdir(out) and "required" not in res.stderr
+    assert "allocation.csv" in os.listdir(out) and "required" not in err
     bad = tmp_path / "bad.toml"
     bad.write_text("[sensors]\ntarget_force_sigma_mN = -5\n")
-    res = _run("sensors", bad, "--out", tmp_path / "o")
-    assert res.returncode == 2 and "target_force_sigma_mN" in res.stderr and res.stderr.count("\n") == 1
+    status, _, err = run_cli("sensors", bad, "--out", tmp_path / "o")
+    assert status == 2 and "target_force_sigma_mN" in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()

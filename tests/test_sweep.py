@@ -1,5 +1,7 @@
-"""`contforce sweep` and `contforce estimate`, run as a user would: the real console
-script in a subprocess."""
+"""`contforce sweep` and `contforce estimate`, run as a user would. Two end-to-end
+checks start the real console script in a subprocess (the default sweep, and a sweep
+killed with SIGKILL); everything else calls `contforce.cli.main` in-process, which is
+the same code path without a new interpreter and a new compilation."""
 
 import csv
 import glob
@@ -13,20 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.xdist_group("sweep")  # one worker: the tests share compilations
+
 HERE = Path(__file__).parent
-SMALL = (HERE / "data" / "small.toml").read_text()
 
 
-@pytest.fixture(scope="module")
-def env(tmp_path_factory):
-    """The subprocesses share a JAX compilation cache (only to save compile time)."""
-    cache = tmp_path_factory.mktemp("jax-cache")
-    return dict(os.environ, PYTHONPATH=str(HERE.parent), JAX_COMPILATION_CACHE_DIR=str(cache))
-
-
-def contforce(*args, env, timeout=600, extra_env=None):
+def contforce(*args, env, timeout=600):
+    """The console script in a subprocess (end-to-end tests only)."""
     return subprocess.run([sys.executable, "-m", "contforce.cli", *map(str, args)], capture_output=True,
-                          text=True, env={**env, **(extra_env or {})}, timeout=timeout)
+                          text=True, env=env, timeout=timeout)
 
 
 def read_summary(path):
@@ -34,9 +31,56 @@ def read_summary(path):
         return list(csv.DictReader(f))
 
 
-def test_default_sweep_runs_the_four_paper_cases(tmp_path, env):
+# 100 steps, like the paper's tests: the sweeps below compile the programs of the
+# default sweep (the paper robot, 100 steps, 32 trials per device per call).
+GRID = """
+[sweep]
+trials = 8
+seed = 3
+chunk_trials = 32
+device_batch = 32
+
+[scenarios.short]
+steps = 100
+tau = [{ kind = "ramp", from = [12.0, 6.0], to = [4.0, 2.0] }]
+force = [{ kind = "step", at = 5, value = [20.0, -10.0] }]
+
+[[case]]
+name = "grid"
+scenario = "short"
+filter = "paper"
+average = [1, 4]
+position_sigma_mm = [0.5, 2.0]
+"""
+
+
+def test_grid_config_expands_into_configurations(tmp_path, run_cli):
+    """A list-valued key expands into a grid. (In-process, and the first sweep of this
+    file: it compiles the programs the default sweep's subprocess below then loads from
+    the run's compilation cache: the paper robot, a 100-step scenario, 32 trials per
+    call on each of the 4 devices.)"""
+    cfg = tmp_path / "grid.toml"
+    cfg.write_text(GRID)
+    out = tmp_path / "grid"
+    status, _, err = run_cli("sweep", cfg, "--out", out)
+    assert status == 0, err
+    rows = read_summary(out / "summary.csv")
+    assert [r["name"] for r in rows] == [
+        "grid[average=1,position_sigma_mm=0.5]", "grid[average=1,position_sigma_mm=2.0]",
+        "grid[average=4,position_sigma_mm=0.5]", "grid[average=4,position_sigma_mm=2.0]"]
+    assert [(r["average"], r["position_sigma_mm"]) for r in rows] == [
+        ("1", "0.5"), ("1", "2.0"), ("4", "0.5"), ("4", "2.0")]
+    assert all(r["steps"] == "100" and r["trials"] == "8" for r in rows)
+    # a noisier position sensor raises the bound; averaging 4 measurements halves it
+    crlb = [float(r["final_force_crlb_mN"]) for r in rows]
+    assert crlb[1] > crlb[0] and crlb[3] > crlb[2]
+    assert crlb[2] == pytest.approx(crlb[0] / 2, rel=1e-9) and crlb[3] == pytest.approx(crlb[1] / 2, rel=1e-9)
+
+
+def test_default_sweep_runs_the_four_paper_cases(tmp_path, subprocess_env):
+    """End to end, in a subprocess: the README's main job on the built-in default."""
     out = tmp_path / "paper"
-    res = contforce("sweep", "--out", out, "--trials", 6, env=env)
+    res = contforce("sweep", "--out", out, "--trials", 6, env=subprocess_env)
     assert res.returncode == 0, res.stderr
     rows = read_summary(out / "summary.csv")
     assert [r["name"] for r in rows] == ["fig5", "fig6", "fig7", "fig8"]
@@ -60,25 +104,6 @@ def test_default_sweep_runs_the_four_paper_cases(tmp_path, env):
     assert (out / "config.json").exists() and (out / "config.toml").exists()
     for name in ("fig5", "fig6", "fig7", "fig8"):
         assert (out / "plots" / f"error_{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
-def test_grid_config_expands_into_configurations(tmp_path, env):
-    cfg = tmp_path / "grid.toml"
-    cfg.write_text(SMALL.replace('filter = "paper"', 'filter = "paper"\nposition_sigma_mm = [0.5, 2.0]'))
-    out = tmp_path / "grid"
-    res = contforce("sweep", cfg, "--out", out, "--trials", 8, env=env)
-    assert res.returncode == 0, res.stderr
-    rows = read_summary(out / "summary.csv")
-    assert [r["name"] for r in rows] == [
-        "short[average=1,position_sigma_mm=0.5]", "short[average=1,position_sigma_mm=2.0]",
-        "short[average=4,position_sigma_mm=0.5]", "short[average=4,position_sigma_mm=2.0]"]
-    assert [(r["average"], r["position_sigma_mm"]) for r in rows] == [
-        ("1", "0.5"), ("1", "2.0"), ("4", "0.5"), ("4", "2.0")]
-    assert all(r["steps"] == "30" and r["trials"] == "8" for r in rows)
-    # a noisier position sensor raises the bound; averaging 4 measurements halves it
-    crlb = [float(r["final_force_crlb_mN"]) for r in rows]
-    assert crlb[1] > crlb[0] and crlb[3] > crlb[2]
-    assert crlb[2] == pytest.approx(crlb[0] / 2, rel=1e-9) and crlb[3] == pytest.approx(crlb[1] / 2, rel=1e-9)
 
 
 BAD_CONFIGS = [
@@ -127,23 +152,25 @@ process_force_sigma_mN = 0.0
 
 
 @pytest.mark.parametrize("text, key", BAD_CONFIGS)
-def test_bad_config_exits_2_naming_the_key_and_leaves_dir_untouched(tmp_path, env, text, key):
+def test_bad_config_exits_2_naming_the_key_and_leaves_dir_untouched(tmp_path, run_cli, text, key):
     cfg = tmp_path / "bad.toml"
     cfg.write_text(text)
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
-    res = contforce("sweep", cfg, "--out", out, env=env)
-    assert res.returncode == 2
-    assert key in res.stderr and res.stderr.count("\n") == 1, res.stderr
+    status, _, err = run_cli("sweep", cfg, "--out", out)
+    assert status == 2
+    assert key in err and err.count("\n") == 1, err
     assert sorted(os.listdir(out)) == ["keep.txt"] and (out / "keep.txt").read_text() == "mine"
 
 
-def test_unreadable_config_and_bad_override(tmp_path, env):
-    res = contforce("sweep", tmp_path / "missing.toml", "--out", tmp_path / "o", env=env)
-    assert res.returncode == 2 and "missing.toml" in res.stderr
-    res = contforce("sweep", "--out", tmp_path / "o", "--trials", 0, env=env)
-    assert res.returncode == 2 and "--trials" in res.stderr
+def test_unreadable_config_and_bad_override(tmp_path, run_cli):
+    status, _, err = run_cli("sweep", tmp_path / "missing.toml", "--out", tmp_path / "o")
+    assert status == 2 and "missing.toml" in err
+    status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--trials", 0)
+    assert status == 2 and "--trials" in err
+    status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--devices", 5)
+    assert status == 2 and "--devices" in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
 
 
@@ -158,30 +185,33 @@ def _kill_after_first_chunk(args, out, env):
     proc.wait()
 
 
-def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, env):
-    """A run killed with SIGKILL after its first chunk and resumed (chunks of 20, one
-    device) and an uninterrupted run on 4 forced host devices (chunks of 32) give
-    byte-identical summaries and identical stored results."""
+def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, run_cli, subprocess_env):
+    """A run killed with SIGKILL after its first chunk (a real subprocess on 4 devices,
+    chunks of 20) and resumed on one device, and an uninterrupted run sharded over 4
+    devices (chunks of 32) give byte-identical summaries and identical stored results."""
+    import jax
     import xarray as xr
 
-    big = SMALL.replace("trials = 90", "trials = 400")
+    assert len(jax.devices()) == 4  # tests/conftest.py
+    big = GRID.replace("trials = 8", "trials = 200")
     cfg32, cfg20 = tmp_path / "c32.toml", tmp_path / "c20.toml"
     cfg32.write_text(big)
     cfg20.write_text(big.replace("chunk_trials = 32", "chunk_trials = 20"))
+    chunks = 4 * 10  # 4 configurations, 200 trials in chunks of 20
 
     resumed = tmp_path / "resumed"
-    _kill_after_first_chunk(["sweep", cfg20, "--out", resumed], resumed, env)
+    _kill_after_first_chunk(["sweep", cfg20, "--out", resumed], resumed, subprocess_env)
     done = len(glob.glob(str(resumed / ".progress" / "*.done")))
-    assert 1 <= done < 2 * 20 and not (resumed / "summary.csv").exists()
-    res = contforce("sweep", cfg20, "--out", resumed, env=env)
-    assert res.returncode == 0, res.stderr
-    assert len(glob.glob(str(resumed / ".progress" / "*.done"))) == 2 * 20
+    assert 1 <= done < chunks and not (resumed / "summary.csv").exists()
+    status, out, err = run_cli("sweep", cfg20, "--out", resumed, "--devices", 1)
+    assert status == 0, err
+    assert "on 1 cpu device(s)" in out
+    assert len(glob.glob(str(resumed / ".progress" / "*.done"))) == chunks
 
     four = tmp_path / "four"
-    res = contforce("sweep", cfg32, "--out", four, env=env,
-                    extra_env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
-    assert res.returncode == 0, res.stderr
-    assert "on 4 cpu device(s)" in res.stdout
+    status, out, err = run_cli("sweep", cfg32, "--out", four)
+    assert status == 0, err
+    assert "on 4 cpu device(s)" in out
 
     summary = (four / "summary.csv").read_bytes()
     assert (resumed / "summary.csv").read_bytes() == summary
@@ -192,8 +222,8 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, en
 
     # a different config pointed at the same DIR is refused, and nothing is changed
     before = sorted(p.name for p in (ref / ".progress").iterdir())
-    res = contforce("sweep", cfg20, "--out", ref, env=env)
-    assert res.returncode == 2 and "different config" in res.stderr
+    status, _, err = run_cli("sweep", cfg20, "--out", ref)
+    assert status == 2 and "different config" in err
     assert (ref / "summary.csv").read_bytes() == summary
     assert sorted(p.name for p in (ref / ".progress").iterdir()) == before
 
@@ -223,13 +253,13 @@ def simulated_log(tmp_path_factory):
     return path, np.asarray(steps.F_mean), np.asarray(steps.F_cov)
 
 
-def test_estimate_from_a_log(tmp_path, env, simulated_log):
+def test_estimate_from_a_log(tmp_path, run_cli, simulated_log):
     log, F_mean, F_cov = simulated_log
     cfg = tmp_path / "est.toml"
     cfg.write_text("[estimate]\naverage = 100\nfilter = 'paper'\n")
     out = tmp_path / "est"
-    res = contforce("estimate", log, "--out", out, "--filter", "recursive", "--config", cfg, env=env)
-    assert res.returncode == 0, res.stderr
+    status, _, err = run_cli("estimate", log, "--out", out, "--filter", "recursive", "--config", cfg)
+    assert status == 0, err
     rows = read_summary(out / "estimates.csv")
     assert len(rows) == 100 and rows[3]["t"] == "0.15"
     est = np.array([[float(r["Fx"]), float(r["Fy"])] for r in rows])
@@ -254,15 +284,15 @@ BAD_LOGS = [
 
 
 @pytest.mark.parametrize("header, rows, message", BAD_LOGS)
-def test_bad_logs_are_reported_with_the_line(tmp_path, env, header, rows, message):
+def test_bad_logs_are_reported_with_the_line(tmp_path, run_cli, header, rows, message):
     log = tmp_path / "bad.csv"
     _write_log(log, rows, header)
-    res = contforce("estimate", log, "--out", tmp_path / "o", env=env)
-    assert res.returncode == 2
-    assert message in res.stderr and res.stderr.count("\n") == 1, res.stderr
+    status, _, err = run_cli("estimate", log, "--out", tmp_path / "o")
+    assert status == 2
+    assert message in err and err.count("\n") == 1, err
     assert not (tmp_path / "o").exists()
 
 
-def test_estimate_bad_filter_name(tmp_path, env, simulated_log):
-    res = contforce("estimate", simulated_log[0], "--out", tmp_path / "o", "--filter", "kalman", env=env)
-    assert res.returncode == 2 and "--filter" in res.stderr and "kalman" in res.stderr
+def test_estimate_bad_filter_name(tmp_path, run_cli, simulated_log):
+    status, _, err = run_cli("estimate", simulated_log[0], "--out", tmp_path / "o", "--filter", "kalman")
+    assert status == 2 and "--filter" in err and "kalman" in err

@@ -16,6 +16,7 @@ then spans every process's devices and each process computes its shard.
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import math
 from pathlib import Path
@@ -53,22 +54,32 @@ SUMMARY_METRICS = (
 )
 
 
+@functools.cache
+def _compiled_helpers():
+    """The compiled functions `Prepared` uses, built once per process: the noise-free
+    measurements of a scenario, and each step's information about a static force."""
+    import equinox as eqx
+    import jax
+
+    from ..analysis import force_information
+    from ..estimation import FORWARD_ONLY_SOLVER
+    from ..simulation import true_measurements
+
+    measure = eqx.filter_jit(true_measurements)
+    informations = eqx.filter_jit(
+        lambda robot, taus, F, Q: jax.vmap(
+            lambda t: force_information(robot, t, F, Q, solver=FORWARD_ONLY_SOLVER))(taus))
+    return measure, informations
+
+
 class Prepared:
     """What the work needs for each configuration, built (and validated) up front."""
 
     def __init__(self, config: SweepConfig):
-        import equinox as eqx
-        import jax
         import jax.numpy as jnp
 
-        from ..analysis import force_information
-        from ..estimation import FORWARD_ONLY_SOLVER
-        from ..simulation import true_measurements
-
-        measure = eqx.filter_jit(true_measurements)
         # the information of each step about the final (static) force; summed below
-        informations = eqx.filter_jit(
-            lambda robot, taus, F, Q: jax.vmap(lambda t: force_information(robot, t, F, Q, solver=FORWARD_ONLY_SOLVER))(taus))
+        measure, informations = _compiled_helpers()
 
         self.config = config
         self.robot = build_robot(config)
@@ -95,7 +106,10 @@ class Prepared:
             ))
 
 
+@functools.cache
 def _trial_function():
+    """The compiled trial function, built once per process (so repeated sweeps in one
+    process, e.g. in the tests or a notebook, compile it once)."""
     import equinox as eqx
     import jax
 
@@ -117,8 +131,12 @@ def _trial_function():
 
 
 def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = None,
-              echo=print) -> list[dict]:
+              echo=print, devices=None) -> list[dict]:
     """Run (or resume) the sweep into `out`; returns the summary rows.
+
+    `devices`: the JAX devices to shard trials over, a sequence of devices or a count
+    (the first that many of `jax.devices()`); default all of them. The results do not
+    depend on it (see the module docstring).
 
     Validation happens before anything is written: the config (already parsed), DIR
     (a different sweep there is refused), and every configuration's robot, scenario
@@ -129,13 +147,21 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
     from tqdm.auto import tqdm
 
     out = Path(out)
+    available = jax.devices()
+    if devices is None:
+        devices = available
+    elif isinstance(devices, int):
+        if not 1 <= devices <= len(available):
+            raise ConfigError(f"--devices must be between 1 and {len(available)} (the JAX devices here), "
+                              f"got {devices}")
+        devices = available[:devices]
+    devices = list(devices)
     prepared = Prepared(config)
     store = SweepStore(out, config, [it["scenario"].num_steps for it in prepared.items],
                        [np.asarray(it["scenario"].F) for it in prepared.items])
     store.check_compatible()  # refuse before any work, touching nothing
     store.create_or_open()
 
-    devices = jax.devices()
     mesh = Mesh(np.asarray(devices), ("trials",))
     sharding = NamedSharding(mesh, PartitionSpec("trials"))
     per_call = config.sweep["device_batch"] * len(devices)
