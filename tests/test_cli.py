@@ -16,7 +16,8 @@ def _contforce():
 
 def test_default_model_prints_the_paper_values(subprocess_env):
     """End to end: the installed console script (or `python -m contforce.cli`)."""
-    out = subprocess.run(_contforce(), capture_output=True, text=True, env=subprocess_env, timeout=300)
+    out = subprocess.run(_contforce(), capture_output=True, text=True, env=subprocess_env,
+                         timeout=300)
     assert out.returncode == 0, out.stderr
     assert "215.324" in out.stdout and "98.939" in out.stdout and "0.687777" in out.stdout
     assert "1.094" in out.stdout and "0.003988" in out.stdout

@@ -1,6 +1,5 @@
 """`contforce figures` and the plotting functions."""
 
-
 import matplotlib
 
 matplotlib.use("Agg")

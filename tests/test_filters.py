@@ -240,7 +240,7 @@ def test_a_static_force_filter_approaches_the_n_measurement_bound_from_above():
     """With τ and F static, the full-window MAP's error covariance over many trials
     approaches force_crlb(..., N) and does not beat it, and it reports that covariance.
     Guards the window's Gauss–Newton and its Schur-complement covariance on the real
-    robot; 20 steps show it as well as the paper's 100 (200 trials: ±15 %)."""
+    robot; 20 steps show it as well as the 40 used before (200 trials: ±15 %)."""
     T = 20
     F = np.array([0.02, 0.02])
     scenario = cf.Scenario(jnp.tile(jnp.asarray(TAU), (T, 1)), jnp.tile(jnp.asarray(F), (T, 1)))

@@ -10,14 +10,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.xdist_group("sweep")  # one worker: the tests share compilations
 
-HERE = Path(__file__).parent
 
 
 def contforce(*args, env, timeout=600):
