@@ -26,7 +26,6 @@ def main():
     W_tau, W_F = jnp.eye(2) * (0.5e-3) ** 2, jnp.eye(2) * (2e-3) ** 2
     filters = {
         "paper EKF": cf.PaperEKF(Q, Sigma_F),
-        "paper EKF, reverse-mode-capable solver": cf.PaperEKF(Q, Sigma_F, solver=cf.ShootingSolver()),
         "recursive EKF": cf.RecursiveEKF(Q, W_tau, W_F),
         "recursive EKF, jump test (M = 30)": cf.RecursiveEKF(Q, W_tau, 0 * W_F, jump_window=30),
         "iterated EKF (3 iterations)": cf.IteratedEKF(Q, W_tau, W_F),

@@ -101,26 +101,27 @@ def _zoom(ax, center, S):
 
 
 def paper_run(name: str, robot=None, *, seed: int = 0):
-    """One Monte Carlo run of the paper's EKF for Fig. 5–8 `name`: returns a dict of
-    the scenario, measurements, estimates and the filter's full covariances at the
-    drawn steps."""
+    """One Monte Carlo run of the paper's EKF for Fig. 5–8 `name`, trial 0 of
+    `cf.monte_carlo(..., seed=seed)` (the same trial function): returns a dict of the
+    scenario, measurements, estimates and the filter's full covariances at the drawn
+    steps."""
     import equinox as eqx
-    import jax
     import jax.numpy as jnp
 
-    from .estimation import PaperEKF, paper_ekf_update, run_filter
+    from .estimation import PaperEKF, paper_ekf_update
     from .mechanics import PlanarTendonRobot
-    from .simulation import paper_test1, paper_test2, simulate_measurements, true_measurements
+    from .simulation import paper_test1, paper_test2, run_trials, trial_measurements, true_measurements
 
     robot = PlanarTendonRobot() if robot is None else robot
     scen_name, N, steps = RUNS[name]
     scenario = paper_test1() if scen_name == "test1" else paper_test2()
     z_true, _ = eqx.filter_jit(true_measurements)(robot, scenario)
     Q = jnp.asarray(PAPER_Q)
-    zs = simulate_measurements(jax.random.PRNGKey(seed), z_true, Q, N)
+    average = jnp.asarray(float(N))
+    zs = trial_measurements(z_true, Q, average, seed, 0)
     filt = PaperEKF(Q / N, jnp.asarray(PAPER_SIGMA_F))
-    out = eqx.filter_jit(run_filter)(filt, robot, zs)
-    F_est, F_cov = np.asarray(out.F_mean), np.asarray(out.F_cov)
+    out = run_trials(filt, robot, z_true, Q, average, seed, jnp.arange(1))
+    F_est, F_cov = np.asarray(out.F_mean[0]), np.asarray(out.F_cov[0])
     update = eqx.filter_jit(lambda z, Fp: paper_ekf_update(robot, z, Fp, Q / N, jnp.asarray(PAPER_SIGMA_F)))
     poses = {}
     for t in steps:

@@ -24,6 +24,17 @@ def test_figures_command_writes_six_pngs(tmp_path, run_cli):
         assert img[..., :3].std() > 0.05  # not blank
 
 
+def test_the_figure_runs_are_trial_0_of_the_monte_carlo():
+    """Figs. 5-8 draw trial 0 of `cf.monte_carlo` with the same seed (one trial function)."""
+    from contforce.figures import PAPER_Q, PAPER_SIGMA_F, paper_run
+
+    run = paper_run("fig6", seed=2)
+    mc = cf.monte_carlo(cf.PlanarTendonRobot(), cf.paper_test1(), cf.PaperEKF(PAPER_Q / 10, PAPER_SIGMA_F), PAPER_Q,
+                        num_trials=1, seed=2, num_average=10, batch_size=1)
+    np.testing.assert_array_equal(run["F_est"], mc.F_est[0])
+    np.testing.assert_array_equal(run["F_cov"], mc.F_cov[0])
+
+
 def test_plotting_functions_return_artists_on_the_given_axes():
     robot = cf.PlanarTendonRobot()
     tau = jnp.array([12e-3, 6e-3])

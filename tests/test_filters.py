@@ -316,3 +316,48 @@ def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
         assert np.all(np.abs(np.asarray(it.x) - ref) <= [1e-9, 1e-9, 1e-7, 1e-7]), (np.asarray(it.x), ref)
     assert cost(np.asarray(new.x)) < cost(np.asarray(ekf.x))
     assert np.max(np.abs(np.asarray(ekf.x) - ref)[2:]) > 1e-5
+
+
+class _CountingModel(cf.LinearForceModel):
+    """A linear model that counts how often a filter's step traces it."""
+
+    def predict(self, tau, F, *, solver=None):
+        _TRACED.append("predict")
+        return super().predict(tau, F, solver=solver)
+
+    def linearize(self, tau, F, *, solver=None):
+        _TRACED.append("linearize")
+        p = self.p0 + self.J @ tau + self.C @ F
+        return p, self.J, self.C, jnp.array(True)
+
+
+_TRACED: list[str] = []
+
+
+@pytest.mark.parametrize(
+    "make, expected",
+    [
+        (lambda: cf.PaperEKF(Q, np.eye(2) * 1e-4), ["linearize"]),
+        (lambda: cf.RecursiveEKF(Q, W_TAU, W_F, jump_window=5), ["linearize"]),
+        (lambda: cf.IteratedEKF(Q, W_TAU, W_F, iterations=5), ["linearize"]),
+        (lambda: cf.IteratedEKF(Q, W_TAU, W_F, iterations=5, line_search=True), ["linearize", "predict"]),
+        (lambda: cf.UnscentedKF(Q, W_TAU, W_F), ["predict"]),
+        (lambda: cf.SlidingWindowMAP(Q, window=6, iterations=4), ["linearize"]),
+        (lambda: cf.AdaptiveWindowMAP(Q, max_window=6, iterations=4), ["linearize"]),
+    ],
+    ids=["paper", "jump", "iekf", "iekf-line-search", "ukf", "window", "adaptive"],
+)
+def test_a_filter_step_traces_its_model_once_whatever_its_iterations(make, expected):
+    """The compile budget's structure: a step traces the model (the shooting solver,
+    by far the largest program) once, whatever its number of iterations, line-search
+    fractions, sigma points or window length (loops are `lax.scan`s, batches `vmap`s).
+    A Python loop over iterations would trace and compile the solver once per
+    iteration and multiply a filter's compile time."""
+    p0, J, C = (np.asarray(a) for a in (_linear_model().p0, _linear_model().J, _linear_model().C))
+    model = _CountingModel(jnp.asarray(p0), jnp.asarray(J), jnp.asarray(C))
+    filt = make()
+    z = jnp.asarray(_measurements(model, T=1)[0])
+    state = filt.init(model, z)
+    _TRACED.clear()
+    jax.eval_shape(lambda s, z: filt.step(model, s, z), state, z)
+    assert _TRACED == expected

@@ -73,6 +73,18 @@ def test_grid_config_expands_into_configurations(tmp_path, run_cli):
     crlb = [float(r["final_force_crlb_mN"]) for r in rows]
     assert crlb[1] > crlb[0] and crlb[3] > crlb[2]
     assert crlb[2] == pytest.approx(crlb[0] / 2, rel=1e-9) and crlb[3] == pytest.approx(crlb[1] / 2, rel=1e-9)
+    # One Monte Carlo: the sweep's summary is what cf.monte_carlo gives for the same
+    # configuration and seed (the same trial function and metrics, one device here).
+    import contforce as cf
+    from contforce.sweep._config import parse_config
+    from contforce.sweep._run import Prepared
+
+    for row, item in zip(rows, Prepared(parse_config(GRID)).items):
+        m = cf.monte_carlo(cf.PlanarTendonRobot(), item["scenario"], item["filter"], item["Q"], num_trials=8,
+                           seed=3, num_average=item["average"], device_batch=32).metrics
+        assert float(row["final_force_rmse_mN"]) == pytest.approx(m["final_rmse"] * 1e3, rel=1e-12)
+        assert float(row["final_nees"]) == pytest.approx(m["final_nees"], rel=1e-10)
+        assert float(row["mean_force_rmse_mN"]) == pytest.approx(m["mean_rmse"] * 1e3, rel=1e-12)
 
 
 def test_default_sweep_runs_the_four_paper_cases(tmp_path, subprocess_env):

@@ -123,12 +123,10 @@ class BoundMap(NamedTuple):
 @eqx.filter_jit
 def bound_map(model, taus: ArrayLike, F: ArrayLike, sigmas: ArrayLike) -> BoundMap:
     """The force bound's worst- and best-direction σ at every τ of `taus` (G, n)."""
-    from ..estimation import FORWARD_ONLY_SOLVER
-
     sig = jnp.asarray(sigmas, dtype=float)
 
     def one(tau):
-        _, J, C, _ = model.linearize(tau, jnp.asarray(F, dtype=float), solver=FORWARD_ONLY_SOLVER)
+        _, J, C, _ = model.linearize(tau, jnp.asarray(F, dtype=float))
         vals, vecs = jnp.linalg.eigh(_information_from_jacobians(J, C, sig))
         inv_sqrt = lambda v: jnp.where(v > 0, 1.0 / jnp.sqrt(jnp.where(v > 0, v, 1.0)), jnp.inf)
         return inv_sqrt(vals[0]), inv_sqrt(vals[1]), vecs[:, 0], J, C

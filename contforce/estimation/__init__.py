@@ -1,7 +1,6 @@
 """Estimation: the paper's EKF and principled force filters behind one interface."""
 
 from ._filters import (
-    FORWARD_ONLY_SOLVER as FORWARD_ONLY_SOLVER,
     AbstractForceFilter as AbstractForceFilter,
     FilterStep as FilterStep,
     GaussianState as GaussianState,

@@ -9,10 +9,8 @@ solver=) -> (p, J, C, ok)` and `predict(tau, F, solver=) -> (p, ok)`: a
 Measurements are $z = [p; \tau] + v$, $v \sim N(0, Q)$, with $Q$ the covariance the
 filter is told (Q/N for an N-average sensor).
 
-Every filter takes `solver=`, the `ShootingSolver` of its model solves. The default,
-`FORWARD_ONLY_SOLVER`, supports forward-mode derivatives only (all a filter needs for
-J and C); pass `solver=cf.ShootingSolver()` to differentiate through a filter with
-`jax.grad`.
+Every filter takes `solver=`, the `ShootingSolver` of its model solves; the default
+`ShootingSolver()` supports `jax.jacfwd` (J and C) and `jax.grad` through a filter.
 """
 
 from __future__ import annotations
@@ -26,14 +24,8 @@ from jaxtyping import Array, Bool, Float
 
 from .._linalg import psd_solve, symmetrize
 from .._results import RESULTS
-import diffrax as dfx
-
 from ..mechanics import ShootingSolver
 
-#: The filters' default model solver: forward-mode-only derivatives (J and C). Pass
-#: `solver=cf.ShootingSolver()` to a filter to differentiate through it in reverse mode
-#: (e.g. `jax.grad` of a Monte Carlo RMSE); with `FixedStepAdjoint` that costs no speed.
-FORWARD_ONLY_SOLVER = ShootingSolver(ode_adjoint=dfx.ForwardMode())
 from ._paper_ekf import paper_ekf_step
 
 
@@ -79,7 +71,7 @@ class PaperEKF(AbstractForceFilter):
     Q: Float[Array, "m m"]
     Sigma_F: Float[Array, "2 2"]
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
-    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    solver: ShootingSolver = ShootingSolver()
 
     def init(self, model, z0):
         del model, z0
@@ -202,7 +194,7 @@ class RecursiveEKF(_RandomWalkFilter):
     P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.05**2)
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
     tau0_scale: float = 100.0
-    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    solver: ShootingSolver = ShootingSolver()
     jump_window: int = eqx.field(static=True, default=0)
     jump_threshold: float = 16.0
 
@@ -279,9 +271,13 @@ class IteratedEKF(_RandomWalkFilter):
     P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.05**2)
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
     tau0_scale: float = 100.0
-    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    solver: ShootingSolver = ShootingSolver()
     iterations: int = eqx.field(static=True, default=3)
     line_search: bool = eqx.field(static=True, default=False)
+
+    def __check_init__(self):
+        if self.iterations < 1:
+            raise ValueError(f"IteratedEKF: iterations must be >= 1, got {self.iterations}")
 
     def _cost(self, model, x, x_prior, P_prior, z):
         n = model.num_tendons
@@ -294,39 +290,46 @@ class IteratedEKF(_RandomWalkFilter):
     def step(self, model, state, z):
         n = model.num_tendons
         x_prior, P_prior = self._predict(model, state, z)
-        x_i = x_prior
-        cost_i = jnp.inf
-        for i in range(self.iterations):
+        alphas = jnp.array(_LINE_SEARCH_STEPS)
+
+        def iteration(carry, i):
+            # One Gauss-Newton iteration, traced once for all of them (`lax.scan`).
+            x_i, P, cost_i, ok = carry
             p, J, C, ok_i = model.linearize(x_i[:n], x_i[n:], solver=self.solver)
             H = _measurement_jacobian(J, C)
             h = jnp.concatenate([p, x_i[:n]])
             residual = z - h - H @ (x_prior - x_i)
             x_next, P_next = _joseph_update(x_prior, P_prior, H, residual, self.Q)
             ok_i = ok_i & _all_finite(x_next, P_next)
-            if i == 0:
-                # The first iterate is the EKF update: it must succeed.
-                ok, x_i, P = ok_i, x_next, P_next
-                if self.line_search:
-                    cost_i = self._cost(model, x_i, x_prior, P_prior, z)
-            elif not self.line_search:
-                # A later relinearisation that fails (a load where the model has no
-                # solution) is not taken; the previous iterate stands.
-                x_i = jnp.where(ok_i, x_next, x_i)
-                P = jnp.where(ok_i, P_next, P)
-            else:
-                # Gauss-Newton with a backtracking line search on the step's MAP cost:
-                # the full step, else half, a quarter, an eighth; none that lowers the
-                # cost (or a failed model solve) leaves the previous iterate standing.
-                best_x, best_cost, best_P = x_i, cost_i, P
-                for alpha in (0.125, 0.25, 0.5, 1.0):  # the last improving one wins
-                    cand = x_i + alpha * (x_next - x_i)
-                    c = self._cost(model, cand, x_prior, P_prior, z)
-                    take = ok_i & (c < cost_i)
-                    best_x = jnp.where(take, cand, best_x)
-                    best_cost = jnp.where(take, c, best_cost)
-                    best_P = jnp.where(take, P_next, best_P)
-                x_i, cost_i, P = best_x, best_cost, best_P
+            first = i == 0
+            # The first iterate is the EKF update and must succeed; a later
+            # relinearisation that fails (a load where the model has no solution) is
+            # not taken, and the previous iterate stands.
+            ok = jnp.where(first, ok_i, ok)
+            if not self.line_search:
+                take = first | ok_i
+                return (jnp.where(take, x_next, x_i), jnp.where(take, P_next, P), cost_i, ok), None
+            # Gauss-Newton with a backtracking line search on the step's MAP cost: the
+            # largest of the step fractions that lowers the cost is taken, none (or a
+            # failed model solve) leaves the previous iterate standing. The first
+            # iteration takes the full step and records its cost.
+            cands = x_i + alphas[:, None] * (x_next - x_i)
+            costs = jax.vmap(lambda x: self._cost(model, x, x_prior, P_prior, z))(cands)
+            better = ok_i & (costs < cost_i)
+            last = len(_LINE_SEARCH_STEPS) - 1 - jnp.argmax(better[::-1])
+            take = jnp.any(better) & ~first
+            x_new = jnp.where(first, x_next, jnp.where(take, cands[last], x_i))
+            cost_new = jnp.where(first, costs[-1], jnp.where(take, costs[last], cost_i))
+            P_new = jnp.where(first | take, P_next, P)
+            return (x_new, P_new, cost_new, ok), None
+
+        init = (x_prior, P_prior, jnp.array(jnp.inf, dtype=x_prior.dtype), jnp.array(False))
+        (x_i, P, _, ok), _ = jax.lax.scan(iteration, init, jnp.arange(self.iterations))
         return self._finish(model, state, x_i, P, ok)
+
+
+#: The step fractions of `IteratedEKF`'s line search, smallest first (the full step last).
+_LINE_SEARCH_STEPS = (0.125, 0.25, 0.5, 1.0)
 
 
 class UnscentedKF(_RandomWalkFilter):
@@ -347,7 +350,7 @@ class UnscentedKF(_RandomWalkFilter):
     P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.05**2)
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
     tau0_scale: float = 100.0
-    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    solver: ShootingSolver = ShootingSolver()
     alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 0.0
@@ -420,7 +423,12 @@ class SlidingWindowMAP(AbstractForceFilter):
     P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.2**2)
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
     iterations: int = eqx.field(static=True, default=2)
-    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    solver: ShootingSolver = ShootingSolver()
+
+    def __check_init__(self):
+        if self.window < 1 or self.iterations < 1:
+            raise ValueError(
+                f"SlidingWindowMAP: window and iterations must be >= 1, got {self.window}, {self.iterations}")
 
     def init(self, model, z0):
         K, n = self.window, model.num_tendons
@@ -434,21 +442,45 @@ class SlidingWindowMAP(AbstractForceFilter):
     def step(self, model, state, z):
         zs, taus, valid = _push(state, z)
         w = valid.astype(float)
-        Q_inv = psd_solve(self.Q, jnp.eye(self.Q.shape[0]))
-        prior_info = psd_solve(self.P_F0, jnp.eye(2))
-        F, ok = state.F, jnp.array(True)
-        for _ in range(self.iterations):
-            terms = _window_terms(model, self.solver, zs, taus, F, valid, Q_inv)
-            S = jnp.sum(terms.Lam * w[:, None, None], axis=0) + prior_info
-            b = jnp.sum(terms.beta * w[:, None], axis=0)
-            dF = psd_solve(S, b - prior_info @ (F - self.F0))
-            dtau = terms.g - jnp.einsum("kia,a->ki", terms.G, dF)
-            ok = ok & terms.ok & _all_finite(dF, dtau, S)
-            F = jnp.where(ok, F + dF, F)
-            taus = jnp.where(ok, taus + dtau * w[:, None], taus)
+        F, taus, ok, _, S = _window_gauss_newton(
+            model, self.solver, zs, taus, state.F, valid, w, self.Q, self.P_F0, self.F0,
+            self.iterations, update_last=True)
         cov = symmetrize(psd_solve(S, jnp.eye(2)))
         new = _mask(ok, WindowState(zs, taus, valid, F), _restart(zs, valid, z, self.F0))
         return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), ok)
+
+
+def _window_gauss_newton(model, solver, zs, taus, F, valid, w, Q, P_F0, F0, iterations, *,
+                         update_last):
+    """`iterations` Gauss–Newton linearisations of a window's MAP problem (each τ_t
+    eliminated by its Schur complement), in one `lax.scan` (one traced linearisation of
+    the buffer). The window's steps are weighted by `w` (1 inside, 0 outside); every
+    valid step's τ_t follows the force update. With `update_last=False` the last
+    linearisation only evaluates (the adaptive window tests at it).
+
+    Returns `(F, taus, ok, terms, S)`: the estimates, whether every model solve and
+    update succeeded, and the last linearisation's terms and information S."""
+    w_all = valid.astype(float)
+    Q_inv = psd_solve(Q, jnp.eye(Q.shape[0]))
+    prior_info = psd_solve(P_F0, jnp.eye(2))
+
+    def iteration(carry, i):
+        F, taus, ok = carry
+        terms = _window_terms(model, solver, zs, taus, F, valid, Q_inv)
+        S = jnp.sum(terms.Lam * w[:, None, None], axis=0) + prior_info
+        b = jnp.sum(terms.beta * w[:, None], axis=0)
+        dF = psd_solve(S, b - prior_info @ (F - F0))
+        dtau = terms.g - jnp.einsum("kia,a->ki", terms.G, dF)
+        update = (i < iterations - 1) | update_last
+        ok = ok & terms.ok & (~update | _all_finite(dF, dtau, S))
+        take = ok & update
+        F = jnp.where(take, F + dF, F)
+        taus = jnp.where(take, taus + dtau * w_all[:, None], taus)
+        return (F, taus, ok), (terms, S)
+
+    (F, taus, ok), (terms, S) = jax.lax.scan(iteration, (F, taus, jnp.array(True)), jnp.arange(iterations))
+    last = jax.tree_util.tree_map(lambda a: a[-1], (terms, S))
+    return F, taus, ok, *last
 
 
 class _WindowTerms(eqx.Module):
@@ -564,7 +596,7 @@ class AdaptiveWindowMAP(AbstractForceFilter):
     P_F0: Float[Array, "2 2"] = eqx.field(default_factory=lambda: jnp.eye(2) * 0.2**2)
     F0: Float[Array, "2"] = eqx.field(default_factory=lambda: jnp.zeros(2))
     iterations: int = eqx.field(static=True, default=2)
-    solver: ShootingSolver = FORWARD_ONLY_SOLVER
+    solver: ShootingSolver = ShootingSolver()
 
     def __check_init__(self):
         if self.max_window < 1 or self.iterations < 1 or self.levels < 0:
@@ -582,20 +614,10 @@ class AdaptiveWindowMAP(AbstractForceFilter):
         age = jnp.arange(K)[::-1]  # 0 for the newest measurement
         w_all = valid.astype(float)
         w = (valid & (age <= state.length)).astype(float)  # last step's window, grown by one
-        Q_inv = psd_solve(self.Q, jnp.eye(self.Q.shape[0]))
         prior_info = psd_solve(self.P_F0, jnp.eye(2))
-        F, ok = state.F, jnp.array(True)
-        for i in range(self.iterations):
-            terms = _window_terms(model, self.solver, zs, taus, F, valid, Q_inv)
-            ok = ok & terms.ok
-            if i == self.iterations - 1:
-                break
-            S = jnp.sum(terms.Lam * w[:, None, None], axis=0) + prior_info
-            dF = psd_solve(S, jnp.sum(terms.beta * w[:, None], axis=0) - prior_info @ (F - self.F0))
-            dtau = terms.g - jnp.einsum("kia,a->ki", terms.G, dF)
-            ok = ok & _all_finite(dF, dtau)
-            F = jnp.where(ok, F + dF, F)
-            taus = jnp.where(ok, taus + dtau * w_all[:, None], taus)
+        F, taus, ok, terms, _ = _window_gauss_newton(
+            model, self.solver, zs, taus, state.F, valid, w, self.Q, self.P_F0, self.F0,
+            self.iterations, update_last=False)
         # Every window's estimate, h = 1…K (clipped to the steps seen so far).
         lengths = jnp.minimum(jnp.arange(1, K + 1), jnp.sum(valid))
         Lam_suffix = jnp.cumsum(terms.Lam[::-1] * w_all[::-1, None, None], axis=0)[lengths - 1]

@@ -138,3 +138,32 @@ def _scan_while_loop(cond_fun, body_fun, init_val, *, max_steps, buffers=None, *
         return jtu.tree_map(lambda a, b: jnp.where(keep, a, b), new, val), None
 
     return lax.scan(step, init_val, length=max_steps)[0]
+
+
+def fixed_step_solve(solver: dfx.AbstractSolver, term: dfx.AbstractTerm, y0, args, num_steps: int,
+                     t0: float = 0.0, t1: float = 1.0):
+    """Integrate `term` from `t0` to `t1` in `num_steps` equal steps of `solver`, with
+    diffrax's manual-stepping API (`solver.init`, `solver.step`) inside one `lax.scan`.
+
+    Returns `(y1, ok)`: the state at `t1` and whether every step reported success.
+
+    It is the computation `diffeqsolve(..., ConstantStepSize(), adjoint=FixedStepAdjoint(),
+    max_steps=num_steps, saveat=SaveAt(t1=True))` performs, without the solve loop's
+    bookkeeping (saving, events, step-size control, progress): the traced program is
+    the solver's step and nothing else, which makes it several times cheaper to trace,
+    transform (`jax.jvp`, `jax.vmap`, `jax.grad`) and compile. `lax.scan` is
+    differentiable in both modes. The shooting solver uses it for every integration
+    under `FixedStepAdjoint`.
+    """
+    h = (t1 - t0) / num_steps
+    state0 = solver.init(term, t0, t0 + h, y0, args)
+
+    def body(carry, i):
+        y, state, ok = carry
+        ti = t0 + i * h
+        y, _, _, state, result = solver.step(term, ti, ti + h, y, args, state, made_jump=False)
+        return (y, state, ok & (result == dfx.RESULTS.successful)), None
+
+    steps = jnp.arange(num_steps, dtype=jnp.result_type(float))
+    (y1, _, ok), _ = lax.scan(body, (y0, state0, jnp.array(True)), steps)
+    return y1, ok

@@ -43,7 +43,7 @@ from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._results import RESULTS
-from ._integrator import FixedStepAdjoint, UnrolledRungeKutta
+from ._integrator import FixedStepAdjoint, UnrolledRungeKutta, fixed_step_solve
 from ._robot import PlanarTendonRobot
 
 
@@ -64,21 +64,28 @@ class ShootingSolver(eqx.Module):
         `RESULTS.newton_max_steps_reached`.
     - `newton_adjoint`: the diffrax adjoint of the integrations inside the Newton
         iterations. These are never differentiated by the user (the root's derivative
-        comes from the implicit function theorem), only linearised in u(0) by Newton, so
-        the forward-only `diffrax.ForwardMode()` is the default.
+        comes from the implicit function theorem), only linearised in u(0) by Newton.
+        Default `FixedStepAdjoint()`; `diffrax.ForwardMode()` also works.
     - `ode_adjoint`: the diffrax adjoint of every integration that user-level autodiff
         sees: the integration at the root, with the implicit function theorem's
         tangents. `FixedStepAdjoint()` (default) supports `jax.jacfwd`, `jax.grad` and
         their compositions (e.g. `jax.grad` of a function of J and C);
         `diffrax.DirectAdjoint()` does too, several times slower;
         `diffrax.ForwardMode()` supports forward mode only.
+
+    Under `FixedStepAdjoint` an integration is not a `diffrax.diffeqsolve` call but the
+    same steps of `ode_solver` through diffrax's manual-stepping API
+    (`fixed_step_solve`), all segments in one `lax.scan`: the same numbers, and about
+    three times less to trace and compile (a filter's Monte Carlo compiles in seconds
+    instead of half a minute). Other adjoints, and the sampled backbone
+    (`curve_points`), go through `diffeqsolve`.
     """
 
     ode_solver: dfx.AbstractSolver = UnrolledRungeKutta()
     steps_per_segment: int = eqx.field(static=True, default=12)
     root_finder: optx.AbstractRootFinder = optx.Newton(rtol=1e-10, atol=1e-10)
     max_newton_steps: int = eqx.field(static=True, default=20)
-    newton_adjoint: dfx.AbstractAdjoint = dfx.ForwardMode()
+    newton_adjoint: dfx.AbstractAdjoint = FixedStepAdjoint()
     ode_adjoint: dfx.AbstractAdjoint = FixedStepAdjoint()
 
     def __check_init__(self):
@@ -125,7 +132,8 @@ class RodSolution(eqx.Module):
 
 
 def _vector_field(sigma, state, args):
-    """d/dσ of `[x, y, θ, cosθ, sinθ, u]` on a segment of length `ell` (σ ∈ [0, 1]).
+    """d/dσ of the state `(x, y, θ, cosθ, sinθ, u)` on a segment of length `ell`
+    (σ ∈ [0, 1]).
 
     The internal force is the tip force n = F (no distributed load); a distributed
     load would enter here as n(s) = F + ∫_s^L f.
@@ -133,18 +141,20 @@ def _vector_field(sigma, state, args):
     del sigma
     ell, EI, F = args
     _, _, _, c, s, u = state
-    fx, fy = F[0], F[1]
-    return (
-        ell * c,
-        ell * s,
-        ell * u,
-        -ell * s * u,
-        ell * c * u,
-        ell * (fx * s - fy * c) / EI,
-    )
+    return (ell * c, ell * s, ell * u, -ell * s * u, ell * c * u, ell * (F[0] * s - F[1] * c) / EI)
 
 
 _TERM = dfx.ODETerm(_vector_field)
+
+
+@eqx.filter_jit
+def _integrate_segment(ode_solver, steps, state, args, jump):
+    """One segment under `fixed_step_solve`, then the curvature jump where its tendon
+    ends. Jitted so that its program is traced once and reused by every segment (and
+    its transformations, JVP and batching, are cached the same way): the segments stay
+    separate loops, which XLA runs about 1.5x faster than one loop over segments."""
+    state, ok = fixed_step_solve(ode_solver, _TERM, state, args, steps)
+    return (*state[:5], state[5] - jump), ok
 
 
 def _integrate(
@@ -161,18 +171,33 @@ def _integrate(
 
     Returns `(residual, pose, ok, curves)`: the tip residual u(L⁺) − M/EI, the tip pose,
     whether every segment's integration succeeded, and (if asked) the sampled curve.
+
+    Under `FixedStepAdjoint` (the default) and without a sampled curve each segment is
+    `fixed_step_solve` (`_integrate_segment`); any other adjoint, or a sampled curve,
+    runs `diffrax.diffeqsolve` per segment.
     """
     EI = robot.EI
-    zero = jnp.zeros_like(u0)
-    state = (zero, zero, zero, jnp.ones_like(u0), zero, u0)
+    adjoint = solver.ode_adjoint if adjoint is None else adjoint
+    zero, one = jnp.zeros_like(u0), jnp.ones_like(u0)
+    state = (zero, zero, zero, one, zero, u0)
+    segments = robot.segments()
+    # The curvature jump where each segment's tendon ends (none past the last tendon).
+    jumps = [zero if k is None else tau[k] / EI for _, _, k in segments]
     n = solver.steps_per_segment
+    if curve_points is None and isinstance(adjoint, FixedStepAdjoint):
+        oks = []
+        for (start, end, _), jump in zip(segments, jumps):
+            state, ok = _integrate_segment(solver.ode_solver, n, state, (end - start, EI, F), jump)
+            oks.append(ok)
+        residual = state[5] - moment / EI
+        return residual, jnp.stack(state[:3]), jnp.all(jnp.stack(oks)), None
     if curve_points is None:
         saveat = dfx.SaveAt(t1=True)
     else:
         saveat = dfx.SaveAt(ts=jnp.linspace(0.0, 1.0, curve_points))
     ok = jnp.array(True)
     s_parts, curve_parts = [], []
-    for start, end, tendon in robot.segments():
+    for (start, end, _), jump in zip(segments, jumps):
         ell = end - start
         sol = dfx.diffeqsolve(
             _TERM,
@@ -183,7 +208,7 @@ def _integrate(
             y0=state,
             args=(ell, EI, F),
             stepsize_controller=dfx.ConstantStepSize(),
-            adjoint=solver.ode_adjoint if adjoint is None else adjoint,
+            adjoint=adjoint,
             saveat=saveat,
             max_steps=n,
             throw=False,
@@ -193,15 +218,12 @@ def _integrate(
             s_parts.append(start + sol.ts * ell)
             curve_parts.append(jnp.stack([sol.ys[0], sol.ys[1], sol.ys[2], sol.ys[5]], axis=-1))
         state = tuple(y[-1] for y in sol.ys)
-        if tendon is not None:
-            x, y, th, c, s, u = state
-            state = (x, y, th, c, s, u - tau[tendon] / EI)
+        state = (*state[:5], state[5] - jump)
     residual = state[5] - moment / EI
-    pose = jnp.stack([state[0], state[1], state[2]])
     curves = None
     if curve_points is not None:
         curves = (jnp.concatenate(s_parts), jnp.concatenate(curve_parts))
-    return residual, pose, ok, curves
+    return residual, jnp.stack(state[:3]), ok, curves
 
 
 def unloaded_tip_pose(robot: PlanarTendonRobot, tau: ArrayLike, moment: ArrayLike = 0.0):
@@ -502,6 +524,7 @@ def tip_pose_and_jacobians(
 
     (J, C), sol = jax.jacfwd(pose, argnums=(0, 1), has_aux=True)(tau, F)
     return sol.tip_pose, J, C, sol
+
 
 
 def jacobians(

@@ -1,7 +1,10 @@
 """Scenarios, measurement simulation and Monte Carlo."""
 
 from ._montecarlo import (
+    ErrorStatistics as ErrorStatistics,
     MonteCarloResult as MonteCarloResult,
+    run_trials as run_trials,
+    trial_measurements as trial_measurements,
     monte_carlo as monte_carlo,
     monte_carlo_rmse as monte_carlo_rmse,
     summarize as summarize,

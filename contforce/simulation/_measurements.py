@@ -3,14 +3,15 @@
 import jax
 import jax.numpy as jnp
 
-from ..mechanics import PlanarTendonRobot, solve_rod
+from ..mechanics import PlanarTendonRobot
 from ._scenarios import Scenario
 
 
 def true_measurements(robot: PlanarTendonRobot, scenario: Scenario):
-    """The noise-free z_t (T, 3+n) and the solver status of each step."""
-    sol = jax.vmap(lambda t, f: solve_rod(robot, t, f))(scenario.tau, scenario.F)
-    return jnp.concatenate([sol.tip_pose, scenario.tau], axis=1), sol.converged
+    """The noise-free z_t (T, 3+n) and whether each step's model solve succeeded; the
+    truth comes from the model's `predict`."""
+    p, ok = jax.vmap(robot.predict)(scenario.tau, scenario.F)
+    return jnp.concatenate([p, scenario.tau], axis=1), ok
 
 
 def simulate_measurements(key, z_true, Q, num_average=1):

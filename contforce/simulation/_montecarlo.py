@@ -40,15 +40,25 @@ class MonteCarloResult(eqx.Module):
 
 
 @eqx.filter_jit
-def _run_trials(filt, robot, z_true, Q_sensor, num_average, seed, indices):
-    base = jax.random.PRNGKey(seed)
+def run_trials(filt, model, z_true, Q_sensor, num_average, seed, indices):
+    """The Monte Carlo trial function, shared by `monte_carlo` and `contforce sweep`:
+    trial i (for each i of `indices`) filters `z_true` plus noise drawn from
+    `fold_in(PRNGKey(seed), i)` (the mean of `num_average` draws of N(0, Q_sensor)).
+    Returns the stacked `FilterStep`s, shape (len(indices), T, ...). Jitted once per
+    process for each filter, model and shape; the indices may be sharded over
+    devices."""
 
     def one(i):
-        key = jax.random.fold_in(base, i)
-        zs = simulate_measurements(key, z_true, Q_sensor, num_average)
-        return run_filter(filt, robot, zs)
+        return run_filter(filt, model, trial_measurements(z_true, Q_sensor, num_average, seed, i))
 
     return jax.vmap(one)(indices)
+
+
+def trial_measurements(z_true, Q_sensor, num_average, seed, i):
+    """The measurements of Monte Carlo trial `i` (what `run_trials` filters): noise
+    from `fold_in(PRNGKey(seed), i)`."""
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), i)
+    return simulate_measurements(key, z_true, Q_sensor, num_average)
 
 
 def monte_carlo(
@@ -91,7 +101,7 @@ def monte_carlo(
     for start in range(0, num_trials, batch_size):
         stop = min(start + batch_size, num_trials)
         width = stop - start if device_batch is None else device_batch
-        calls = [_run_trials(filt, robot, z_true, Q_sensor, average, seed, jnp.arange(s, s + width))
+        calls = [run_trials(filt, robot, z_true, Q_sensor, average, seed, jnp.arange(s, s + width))
                  for s in range(start, stop, width)]  # dispatched asynchronously
         for s, out in zip(range(start, stop, width), jax.device_get(calls)):
             parts.append(jax.tree_util.tree_map(lambda a: a[: min(width, stop - s)], out))
@@ -103,48 +113,85 @@ def monte_carlo(
     return MonteCarloResult(F_est, F_cov, F_true, error, ok, summarize(error, F_cov, ok, converge_threshold))
 
 
+class ErrorStatistics:
+    """The Monte Carlo metrics, accumulated over blocks of trials (so that a sweep's
+    stored results reduce in bounded memory, in fixed blocks). The one implementation
+    behind `summarize`, `monte_carlo`'s metrics and `contforce sweep`'s summary.
+
+    `add(error, F_cov, ok)` takes a block's force errors (N, T, 2), reported
+    covariances (N, T, 2, 2) and per-step success flags (N, T); failed steps are
+    masked out of every statistic and counted. `metrics()` returns the dict that
+    `summarize` documents."""
+
+    def __init__(self, converge_threshold: float = 5e-3):
+        self.converge_threshold = float(converge_threshold)
+        self._sums = None
+        self._ttc = []
+
+    def add(self, error, F_cov, ok) -> None:
+        error, F_cov, ok = np.asarray(error), np.asarray(F_cov), np.asarray(ok, dtype=bool)
+        sq = np.sum(error**2, axis=-1)
+        safe_cov = np.where(ok[..., None, None], F_cov, np.eye(F_cov.shape[-1]))
+        m2 = np.einsum("ntI,ntIJ,ntJ->nt", error, np.linalg.inv(safe_cov), error)
+        sums = np.stack([
+            np.where(ok, sq, 0.0).sum(axis=0),
+            np.where(ok, m2, 0.0).sum(axis=0),
+            (ok & (m2 <= CHI2_2_1SIGMA)).sum(axis=0),
+            (ok & (m2 <= CHI2_2_3SIGMA)).sum(axis=0),
+            ok.sum(axis=0),
+        ])
+        self._sums = sums if self._sums is None else self._sums + sums
+        # the first step after which the error stays below the threshold (-1: never)
+        small = ok & (np.sqrt(sq) < self.converge_threshold)
+        tail = np.flip(np.cumprod(np.flip(small, axis=1), axis=1), axis=1).astype(bool)
+        self._ttc.append(np.where(tail.any(axis=1), np.argmax(tail, axis=1), -1))
+
+    def metrics(self) -> dict:
+        sq, m2, in1, in3, count = self._sums
+        ttc = np.concatenate(self._ttc)
+        N, T = ttc.size, count.size
+        cnt = np.maximum(count, 1)
+        rmse = np.sqrt(sq / cnt)
+        nees = m2 / cnt
+        lo, hi = chi2.ppf([0.025, 0.975], 2 * N) / N
+        converged = ttc[ttc >= 0]
+        return dict(
+            rmse=rmse,
+            final_rmse=float(rmse[-1]),
+            mean_rmse=float(np.mean(rmse)),
+            nees=nees,
+            final_nees=float(nees[-1]),
+            nees_bounds=(float(lo), float(hi)),
+            fraction_steps_nees_in_bounds=float(np.mean((nees >= lo) & (nees <= hi))),
+            coverage_1sigma=in1 / cnt,
+            coverage_3sigma=in3 / cnt,
+            final_coverage_1sigma=float(in1[-1] / cnt[-1]),
+            final_coverage_3sigma=float(in3[-1] / cnt[-1]),
+            time_to_converge=ttc,
+            median_time_to_converge=float(np.median(converged)) if converged.size else float("nan"),
+            fraction_converged=float(converged.size / N),
+            solver_failures=int(N * T - count.sum()),
+        )
+
+
 def summarize(error, F_cov, ok, converge_threshold=5e-3) -> dict:
     """Metrics over trials (failed steps masked out and counted):
 
-    - `rmse` (T,) force RMSE per step (N) and `final_rmse` at t = T−1;
-    - `nees` (T,) mean normalised estimation error squared eᵀP⁻¹e, and
-      `nees_bounds` the two-sided 95% χ² bounds of a mean of N trials (2 dof);
+    - `rmse` (T,) force RMSE per step (N), `final_rmse` at t = T−1, `mean_rmse` over
+      the steps;
+    - `nees` (T,) mean normalised estimation error squared eᵀP⁻¹e, `nees_bounds` the
+      two-sided 95% χ² bounds of a mean of N trials (2 dof), and
+      `fraction_steps_nees_in_bounds`;
     - `coverage_1sigma`, `coverage_3sigma` (T,): the fraction of trials whose true
-      force lies inside the reported 1σ / 3σ ellipse;
+      force lies inside the reported 1σ / 3σ ellipse (and their final values);
     - `time_to_converge`: per-trial first step after which |e| stays below the
-      threshold (−1 if never); `median_time_to_converge`;
+      threshold, failed steps counting as not converged (−1 if never);
+      `median_time_to_converge`, `fraction_converged`;
     - `solver_failures`: the number of failed steps.
     """
-    N, T, _ = error.shape
-    valid = ok
-    sq = np.sum(error**2, axis=-1)
-    count = np.maximum(valid.sum(axis=0), 1)
-    rmse = np.sqrt(np.where(valid, sq, 0.0).sum(axis=0) / count)
-    safe_cov = np.where(valid[..., None, None], F_cov, np.eye(2))
-    m2 = np.einsum("ntI,ntIJ,ntJ->nt", error, np.linalg.inv(safe_cov), error)
-    nees = np.where(valid, m2, 0.0).sum(axis=0) / count
-    cov1 = np.where(valid, m2 <= CHI2_2_1SIGMA, False).sum(axis=0) / count
-    cov3 = np.where(valid, m2 <= CHI2_2_3SIGMA, False).sum(axis=0) / count
-    small = np.sqrt(sq) < converge_threshold
-    # first t such that small[t:] all true
-    tail_ok = np.flip(np.cumprod(np.flip(small, axis=1), axis=1), axis=1).astype(bool)
-    ttc = np.where(tail_ok.any(axis=1), np.argmax(tail_ok, axis=1), -1)
-    converged = ttc[ttc >= 0]
-    lo, hi = chi2.ppf([0.025, 0.975], 2 * N) / N
-    return dict(
-        rmse=rmse,
-        final_rmse=float(rmse[-1]),
-        nees=nees,
-        final_nees=float(nees[-1]),
-        nees_bounds=(float(lo), float(hi)),
-        coverage_1sigma=cov1,
-        coverage_3sigma=cov3,
-        final_coverage_3sigma=float(cov3[-1]),
-        time_to_converge=ttc,
-        median_time_to_converge=float(np.median(converged)) if converged.size else float("nan"),
-        fraction_converged=float(converged.size / N),
-        solver_failures=int((~valid).sum()),
-    )
+    stats = ErrorStatistics(converge_threshold)
+    stats.add(error, F_cov, ok)
+    return stats.metrics()
 
 
 def monte_carlo_rmse(robot, scenario: Scenario, make_filter, sigmas, *, num_trials: int, seed: int = 0,

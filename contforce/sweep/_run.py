@@ -18,7 +18,6 @@ from __future__ import annotations
 import csv
 import functools
 import io
-import math
 from pathlib import Path
 
 import numpy as np
@@ -62,13 +61,12 @@ def _compiled_helpers():
     import jax
 
     from ..analysis import force_information
-    from ..estimation import FORWARD_ONLY_SOLVER
     from ..simulation import true_measurements
 
     measure = eqx.filter_jit(true_measurements)
     informations = eqx.filter_jit(
         lambda robot, taus, F, Q: jax.vmap(
-            lambda t: force_information(robot, t, F, Q, solver=FORWARD_ONLY_SOLVER))(taus))
+            lambda t: force_information(robot, t, F, Q))(taus))
     return measure, informations
 
 
@@ -104,30 +102,6 @@ class Prepared:
                 filter=build_filter(case, Q / average),
                 crlb=float(np.sqrt(np.trace(crlb))),
             ))
-
-
-@functools.cache
-def _trial_function():
-    """The compiled trial function, built once per process (so repeated sweeps in one
-    process, e.g. in the tests or a notebook, compile it once)."""
-    import equinox as eqx
-    import jax
-
-    from ..estimation import run_filter
-    from ..simulation import simulate_measurements
-
-    @eqx.filter_jit
-    def trials(filt, robot, z_true, Q, num_average, seed, indices):
-        base = jax.random.PRNGKey(seed)
-
-        def one(i):
-            zs = simulate_measurements(jax.random.fold_in(base, i), z_true, Q, num_average)
-            step = run_filter(filt, robot, zs)
-            return step.F_mean, step.F_cov, step.ok
-
-        return jax.vmap(one)(indices)
-
-    return trials
 
 
 def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = None,
@@ -166,7 +140,7 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
     sharding = NamedSharding(mesh, PartitionSpec("trials"))
     per_call = config.sweep["device_batch"] * len(devices)
     seed = config.sweep["seed"]
-    trials_fn = _trial_function()
+    from ..simulation import run_trials
 
     echo(f"contforce sweep: {len(prepared.items)} configuration(s) x {store.num_trials} trials on "
          f"{len(devices)} {devices[0].platform} device(s)")
@@ -184,9 +158,9 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
             parts = []
             for start in range(t0, t1, per_call):
                 idx = jax.device_put(np.arange(start, start + per_call), sharding)
-                res = trials_fn(item["filter"], prepared.robot, item["z_true"], jnp.asarray(item["Q"]),
-                                jnp.asarray(float(item["average"])), seed, idx)
-                res = jax.device_get(res)
+                res = run_trials(item["filter"], prepared.robot, item["z_true"], jnp.asarray(item["Q"]),
+                                 jnp.asarray(float(item["average"])), seed, idx)
+                res = jax.device_get((res.F_mean, res.F_cov, res.ok))
                 take = min(per_call, t1 - start)
                 parts.append([r[:take] for r in res])
                 bar.update(take)
@@ -202,68 +176,38 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
     return rows
 
 
-def _chi2_2_quantiles():
-    from scipy.stats import chi2
-
-    return float(chi2.ppf(0.682689492, 2)), float(chi2.ppf(0.997300204, 2))
-
-
 def summarize_store(store: SweepStore, prepared: Prepared) -> list[dict]:
     """One summary row per configuration, reduced from the stored results in fixed
-    blocks of `SUMMARY_BLOCK` trials."""
-    from scipy.stats import chi2
+    blocks of `SUMMARY_BLOCK` trials by the Monte Carlo's `ErrorStatistics`."""
+    from ..simulation import ErrorStatistics
 
-    q1, q3 = _chi2_2_quantiles()
     rows = []
     N = store.num_trials
     for c, item in enumerate(prepared.items):
         case = item["case"]
-        T = store.steps[c]
-        F_true = store.F_true[c]
-        threshold = case.params["converge_threshold_mN"] * 1e-3
-        sq = np.zeros(T)
-        nees = np.zeros(T)
-        in1 = np.zeros(T)
-        in3 = np.zeros(T)
-        count = np.zeros(T)
-        ttc = []
+        stats = ErrorStatistics(case.params["converge_threshold_mN"] * 1e-3)
         for b0 in range(0, N, SUMMARY_BLOCK):
             F_est, F_cov, ok = store.read(c, b0, min(b0 + SUMMARY_BLOCK, N))
-            err = F_est - F_true[None]
-            e2 = np.sum(err**2, axis=-1)
-            safe = np.where(ok[..., None, None], F_cov, np.eye(2))
-            m2 = np.einsum("ntI,ntIJ,ntJ->nt", err, np.linalg.inv(safe), err)
-            sq += np.where(ok, e2, 0.0).sum(axis=0)
-            nees += np.where(ok, m2, 0.0).sum(axis=0)
-            in1 += (ok & (m2 <= q1)).sum(axis=0)
-            in3 += (ok & (m2 <= q3)).sum(axis=0)
-            count += ok.sum(axis=0)
-            small = np.where(ok, np.sqrt(e2) < threshold, False)
-            tail = np.flip(np.cumprod(np.flip(small, axis=1), axis=1), axis=1).astype(bool)
-            ttc.append(np.where(tail.any(axis=1), np.argmax(tail, axis=1), -1))
-        ttc = np.concatenate(ttc)
-        cnt = np.maximum(count, 1)
-        rmse = np.sqrt(sq / cnt)
-        mean_nees = nees / cnt
-        lo, hi = chi2.ppf([0.025, 0.975], 2 * N) / N
-        converged = ttc[ttc >= 0]
-        final_rmse = float(rmse[-1]) * 1e3
+            stats.add(F_est - store.F_true[c][None], F_cov, ok)
+        m = stats.metrics()
+        final_rmse = m["final_rmse"] * 1e3
         crlb = item["crlb"] * 1e3
-        row = {"name": case.name, "trials": N, "steps": T, **case.params, "seed": store.config.sweep["seed"]}
+        row = {"name": case.name, "trials": N, "steps": store.steps[c], **case.params,
+               "seed": store.config.sweep["seed"]}
         row.update(
             final_force_rmse_mN=final_rmse,
             final_force_crlb_mN=crlb,
             rmse_to_crlb=final_rmse / crlb,
-            mean_force_rmse_mN=float(np.mean(rmse)) * 1e3,
-            final_nees=float(mean_nees[-1]),
-            nees_lower_95=float(lo),
-            nees_upper_95=float(hi),
-            fraction_steps_nees_in_bounds=float(np.mean((mean_nees >= lo) & (mean_nees <= hi))),
-            final_coverage_1sigma=float(in1[-1] / cnt[-1]),
-            final_coverage_3sigma=float(in3[-1] / cnt[-1]),
-            median_time_to_converge=float(np.median(converged)) if converged.size else math.nan,
-            fraction_converged=float(converged.size / N),
-            solver_failures=int(N * T - count.sum()),
+            mean_force_rmse_mN=m["mean_rmse"] * 1e3,
+            final_nees=m["final_nees"],
+            nees_lower_95=m["nees_bounds"][0],
+            nees_upper_95=m["nees_bounds"][1],
+            fraction_steps_nees_in_bounds=m["fraction_steps_nees_in_bounds"],
+            final_coverage_1sigma=m["final_coverage_1sigma"],
+            final_coverage_3sigma=m["final_coverage_3sigma"],
+            median_time_to_converge=m["median_time_to_converge"],
+            fraction_converged=m["fraction_converged"],
+            solver_failures=m["solver_failures"],
         )
         rows.append(row)
     return rows
