@@ -39,15 +39,20 @@ class MonteCarloResult(eqx.Module):
     metrics: dict
 
 
-@eqx.filter_jit
 def run_trials(filt, model, z_true, Q_sensor, num_average, seed, indices):
-    """The Monte Carlo trial function, shared by `monte_carlo` and `contforce sweep`:
-    trial i (for each i of `indices`) filters `z_true` plus noise drawn from
-    `fold_in(PRNGKey(seed), i)` (the mean of `num_average` draws of N(0, Q_sensor)).
-    Returns the stacked `FilterStep`s, shape (len(indices), T, ...). Jitted once per
-    process for each filter, model and shape; the indices may be sharded over
-    devices."""
+    """The Monte Carlo trial function, shared by `monte_carlo`, `contforce sweep` and
+    the figures: trial i (for each i of `indices`) filters `z_true` plus noise drawn
+    from `fold_in(PRNGKey(seed), i)` (the mean of `num_average` draws of
+    N(0, Q_sensor)). Returns the stacked `FilterStep`s, shape (len(indices), T, ...).
+    Compiled once per process for each filter type, model and shape: the covariances,
+    `num_average` and `seed` are traced values, so another seed or sensor does not
+    recompile; the indices may be sharded over devices."""
+    return _run_trials(filt, model, z_true, jnp.asarray(Q_sensor, dtype=float),
+                       jnp.asarray(num_average, dtype=float), jnp.asarray(seed), indices)
 
+
+@eqx.filter_jit
+def _run_trials(filt, model, z_true, Q_sensor, num_average, seed, indices):
     def one(i):
         return run_filter(filt, model, trial_measurements(z_true, Q_sensor, num_average, seed, i))
 
