@@ -136,13 +136,14 @@ def _measurement_jacobian(J, C):
 
 
 def _joseph_update(x_prior, P_prior, H, residual, Q):
-    """Kalman update with the Joseph-form covariance (stable for any gain)."""
-    S = H @ P_prior @ H.T + Q
+    """Kalman update with the Joseph-form covariance (stable for any gain). Returns
+    `(x, P, S, K)`: the posterior, the innovation covariance and the gain."""
+    S = symmetrize(H @ P_prior @ H.T + Q)
     K = psd_solve(S, H @ P_prior).T
     x = x_prior + K @ residual
     A = _eye(P_prior.shape[0]) - K @ H
     P = symmetrize(A @ P_prior @ A.T + K @ Q @ K.T)
-    return x, P
+    return x, P, S, K
 
 
 class JumpState(eqx.Module):
@@ -212,7 +213,7 @@ class RecursiveEKF(_RandomWalkFilter):
         p, J, C, ok = model.linearize(x_prior[:n], x_prior[n:], solver=self.solver)
         h = jnp.concatenate([p, x_prior[:n]])
         H = _measurement_jacobian(J, C)
-        x, P = _joseph_update(x_prior, P_prior, H, z - h, self.Q)
+        x, P, S, K = _joseph_update(x_prior, P_prior, H, z - h, self.Q)
         if self.jump_window <= 0:
             return self._finish(model, state, x, P, ok)
         k = x.shape[0]
@@ -222,8 +223,6 @@ class RecursiveEKF(_RandomWalkFilter):
         d = jnp.concatenate([state.d[1:], jnp.zeros((1, 2))])
         Cm = jnp.concatenate([state.C[1:], jnp.zeros((1, 2, 2))])
         active = jnp.concatenate([state.active[1:], state.started[None]])
-        S = symmetrize(H @ P_prior @ H.T + self.Q)
-        K = psd_solve(S, H @ P_prior).T
         G = jnp.einsum("ij,mjk->mik", H, E)  # (M, m, 2)
         SiG = jax.vmap(lambda g: psd_solve(S, g))(G)
         d = d + jnp.einsum("mik,i->mk", SiG, z - h)
@@ -299,7 +298,7 @@ class IteratedEKF(_RandomWalkFilter):
             H = _measurement_jacobian(J, C)
             h = jnp.concatenate([p, x_i[:n]])
             residual = z - h - H @ (x_prior - x_i)
-            x_next, P_next = _joseph_update(x_prior, P_prior, H, residual, self.Q)
+            x_next, P_next, _, _ = _joseph_update(x_prior, P_prior, H, residual, self.Q)
             ok_i = ok_i & _all_finite(x_next, P_next)
             first = i == 0
             # The first iterate is the EKF update and must succeed; a later
