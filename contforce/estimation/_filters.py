@@ -444,7 +444,7 @@ class SlidingWindowMAP(AbstractForceFilter):
         F, taus, ok, _, S = _window_gauss_newton(
             model, self.solver, zs, taus, state.F, valid, w, self.Q, self.P_F0, self.F0,
             self.iterations, update_last=True)
-        cov = symmetrize(psd_solve(S, jnp.eye(2)))
+        cov = symmetrize(psd_solve(S, jnp.eye(S.shape[0])))
         new = _mask(ok, WindowState(zs, taus, valid, F), _restart(zs, valid, z, self.F0))
         return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), ok)
 
@@ -461,7 +461,7 @@ def _window_gauss_newton(model, solver, zs, taus, F, valid, w, Q, P_F0, F0, iter
     update succeeded, and the last linearisation's terms and information S."""
     w_all = valid.astype(float)
     Q_inv = psd_solve(Q, jnp.eye(Q.shape[0]))
-    prior_info = psd_solve(P_F0, jnp.eye(2))
+    prior_info = psd_solve(P_F0, jnp.eye(P_F0.shape[0]))
 
     def iteration(carry, i):
         F, taus, ok = carry
@@ -613,7 +613,7 @@ class AdaptiveWindowMAP(AbstractForceFilter):
         age = jnp.arange(K)[::-1]  # 0 for the newest measurement
         w_all = valid.astype(float)
         w = (valid & (age <= state.length)).astype(float)  # last step's window, grown by one
-        prior_info = psd_solve(self.P_F0, jnp.eye(2))
+        prior_info = psd_solve(self.P_F0, jnp.eye(self.P_F0.shape[0]))
         F, taus, ok, terms, _ = _window_gauss_newton(
             model, self.solver, zs, taus, state.F, valid, w, self.Q, self.P_F0, self.F0,
             self.iterations, update_last=False)
