@@ -37,8 +37,8 @@ def measure(dispatch: str, repeats: int) -> None:
     Sigma_F = jnp.eye(2) * 1e-4
     W_tau, W_F = jnp.eye(2) * (0.5e-3) ** 2, jnp.eye(2) * (2e-3) ** 2
     scenario = cf.paper_test1()
-    z_true, _ = cf.simulation.true_measurements(robot, scenario)
-    zs = cf.simulation.simulate_measurements(jax.random.key(0), z_true, Q)
+    z_true, _ = cf.true_measurements(robot, scenario)
+    zs = cf.simulate_measurements(jax.random.key(0), z_true, Q)
     filters = {
         "paper EKF": cf.PaperEKF(Q, Sigma_F),
         "recursive EKF": cf.RecursiveEKF(Q, W_tau, W_F),

@@ -6,6 +6,18 @@ ill-conditioned); set ``CONTFORCE_ENABLE_X64=0`` before import to opt out.
 
 from . import _precision as _precision  # noqa: F401  (enables x64 first)
 from ._results import RESULTS as RESULTS
+from ._model import (
+    AbstractForceModel as AbstractForceModel,
+    Linearization as Linearization,
+    Prediction as Prediction,
+)
+from ._spaces import (
+    SO2 as SO2,
+    SO3 as SO3,
+    AbstractSpace as AbstractSpace,
+    Euclidean as Euclidean,
+    ProductSpace as ProductSpace,
+)
 from .mechanics import (
     FixedStepAdjoint as FixedStepAdjoint,
     LinearForceModel as LinearForceModel,
@@ -52,6 +64,7 @@ from .analysis import (
 from .estimation import (
     AbstractForceFilter as AbstractForceFilter,
     FilterStep as FilterStep,
+    GaussianState as GaussianState,
     IteratedEKF as IteratedEKF,
     PaperEKF as PaperEKF,
     RecursiveEKF as RecursiveEKF,
@@ -63,7 +76,11 @@ from .estimation import (
     run_filter as run_filter,
 )
 from .simulation import (
+    ErrorStatistics as ErrorStatistics,
     MonteCarloResult as MonteCarloResult,
+    run_trials as run_trials,
+    summarize as summarize,
+    trial_measurements as trial_measurements,
     Scenario as Scenario,
     monte_carlo as monte_carlo,
     monte_carlo_rmse as monte_carlo_rmse,
@@ -73,5 +90,7 @@ from .simulation import (
     simulate_measurements as simulate_measurements,
     true_measurements as true_measurements,
 )
+
+from . import apps as apps
 
 __version__ = "0.1.0"

@@ -1,6 +1,7 @@
 """Status codes returned by contforce's solvers (never raised inside jit/vmap)."""
 
 import equinox.internal as eqxi
+import jax.numpy as jnp
 
 
 class RESULTS(eqxi.Enumeration):
@@ -23,10 +24,27 @@ class RESULTS(eqxi.Enumeration):
         "or diverging step)."
     )
     nonfinite = (
-        "contforce: the shooting solver produced a non-finite value (a NaN or inf input, "
-        "or a diverging integration); the pose is not valid."
+        "contforce: a non-finite value appeared (a NaN or inf input, a diverging "
+        "integration, or a filter update that lost positive definiteness); the result "
+        "is not valid."
     )
     integration_failed = (
         "contforce: the fixed-step integration of the rod did not complete "
         "(diffrax reported a failure); the pose is not valid."
     )
+
+
+def first_failure(results: RESULTS, mask=None) -> RESULTS:
+    """One result for a batch of them (any leading shape): `successful` if every
+    entry (where `mask` is True) succeeded, else one of the failures (the one with
+    the largest code, so the choice does not depend on the order)."""
+    codes = jnp.asarray(results._value)
+    if mask is not None:
+        codes = jnp.where(mask, codes, RESULTS.successful._value)
+    return RESULTS.successful.__class__(jnp.max(codes), RESULTS)
+
+
+def with_finite_check(result: RESULTS, *values) -> RESULTS:
+    """`result`, or `RESULTS.nonfinite` where it is successful but a value is NaN or inf."""
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in values]))
+    return RESULTS.where((result == RESULTS.successful) & ~finite, RESULTS.nonfinite, result)

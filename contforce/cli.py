@@ -78,34 +78,22 @@ def _estimate(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from .offline import estimate_from_log, plot_estimates, read_log, write_estimates
-    from .sweep._config import (
-        ConfigError, _build_robot, build_filter, parse_estimate_config, sensor_covariance)
+    from .apps import atomic_write, build_filter, build_model, check_out_dir, read_text, sensor_covariance
+    from .offline import (
+        estimate_from_log, log_columns, parse_estimate_config, plot_estimates, read_log, write_estimates)
 
-    text = None
-    if args.config is not None:
-        try:
-            text = Path(args.config).read_text()
-        except (OSError, UnicodeDecodeError) as error:
-            raise ConfigError(f"cannot read config {args.config!r}: "
-                              f"{getattr(error, 'strerror', None) or error}") from None
-    config = parse_estimate_config(text, source=args.config or "", filter=args.filter)
-    robot = _build_robot(config.robot)
-    n = robot.num_tendons
-    t, z, extra = read_log(args.log, n)
+    config = parse_estimate_config(read_text(args.config), source=args.config or "", filter=args.filter)
+    robot = build_model(config.robot)
+    t, z, extra = read_log(args.log, log_columns(robot))
     if extra:
         print(f"contforce: note: not using column(s) {', '.join(extra)} of {args.log}", file=sys.stderr)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {str(out)!r} exists and is not a directory")
+    out = check_out_dir(args.out)
     case = config.case
-    Q = sensor_covariance(case, n)
-    filt = build_filter(case, Q / case.params["average"])
+    Q = sensor_covariance(config.robot, case.params, case.sensor_covariance, robot)
+    filt = build_filter(case.params, Q / case.params["average"], robot, case.Sigma_F)
     F_mean, F_cov, ok = estimate_from_log(robot, filt, z)
     out.mkdir(parents=True, exist_ok=True)
-    write_estimates(out / "estimates.csv", t, F_mean, F_cov, ok)
-    from .sweep._store import atomic_write
-
+    write_estimates(out / "estimates.csv", t, F_mean, F_cov, ok, robot.load_names)
     atomic_write(out / "config.json", json.dumps(
         {"log": str(args.log), "robot": config.robot, "estimate": case.params,
          **({"sensor_covariance": case.sensor_covariance} if case.sensor_covariance else {})},
@@ -114,26 +102,17 @@ def _estimate(args: argparse.Namespace) -> int:
                    f"{case.params['filter']} filter on {Path(args.log).name}")
     sd = np.sqrt(F_cov[-1].diagonal()) * 1e3
     print(f"contforce: {len(z)} rows, filter {case.params['filter']!r}, {int((~ok).sum())} failed steps")
-    print(f"  final force estimate: Fx = {F_mean[-1, 0] * 1e3:.2f} ± {sd[0]:.2f} mN, "
-          f"Fy = {F_mean[-1, 1] * 1e3:.2f} ± {sd[1]:.2f} mN (1σ)")
+    final = ", ".join(f"{name} = {F_mean[-1, i] * 1e3:.2f} ± {sd[i]:.2f} mN" for i, name in enumerate(robot.load_names))
+    print(f"  final force estimate: {final} (1σ)")
     print(f"contforce: wrote {out}/estimates.csv and {out}/estimates.png")
     return 0
 
 
 def _sensors(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
+    from .apps import read_text
     from .sensor_study import parse_sensor_config, run_sensor_study
-    from .sweep._config import ConfigError
 
-    text = None
-    if args.config is not None:
-        try:
-            text = Path(args.config).read_text()
-        except (OSError, UnicodeDecodeError) as error:
-            raise ConfigError(f"cannot read config {args.config!r}: "
-                              f"{getattr(error, 'strerror', None) or error}") from None
-    config = parse_sensor_config(text, source=args.config or "")
+    config = parse_sensor_config(read_text(args.config), source=args.config or "")
     run_sensor_study(config, args.out)
     print(f"contforce: wrote {args.out}/ (sensitivities.csv, bound_map.csv, allocation.csv, "
           "directions.csv and plots)")
@@ -141,14 +120,10 @@ def _sensors(args: argparse.Namespace) -> int:
 
 
 def _figures(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
+    from .apps import check_out_dir
     from .figures import write_figures
-    from .sweep._config import ConfigError
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {str(out)!r} exists and is not a directory")
+    out = check_out_dir(args.out)
     paths = write_figures(out, seed=args.seed)
     print(f"contforce: wrote {', '.join(p.name for p in paths)} in {out}/")
     return 0

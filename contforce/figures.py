@@ -118,7 +118,7 @@ def paper_run(name: str, robot=None, *, seed: int = 0):
     z_true, _ = eqx.filter_jit(true_measurements)(robot, scenario)
     Q = jnp.asarray(PAPER_Q)
     average = jnp.asarray(float(N))
-    zs = trial_measurements(z_true, Q, average, seed, 0)
+    zs = trial_measurements(z_true, Q, average, seed, 0, robot.measurement_space)
     filt = PaperEKF(Q / N, jnp.asarray(PAPER_SIGMA_F))
     out = run_trials(filt, robot, z_true, Q, average, seed, jnp.arange(1))
     F_est, F_cov = np.asarray(out.F_mean[0]), np.asarray(out.F_cov[0])

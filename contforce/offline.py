@@ -5,7 +5,8 @@ A log is a CSV file with a header row naming the columns
     t (optional, s), x, y (m), theta (rad), tau1, tau2, ... (N m)
 
 one row per measurement, in time order: the measured tip pose and actuator values
-(one column per tendon). Every problem is reported with its line number (the
+(one column per tendon); in general the model's measurement components
+(`log_columns(model)`). Every problem is reported with its line number (the
 header is line 1), and nothing is silently dropped: a missing column, a cell that is
 not a number, a NaN or empty cell, or a time that does not increase is an error.
 Columns beyond these are reported and not used.
@@ -14,24 +15,37 @@ Columns beyond these are reported and not used.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 from pathlib import Path
 
 import numpy as np
 
+from .apps import (
+    MATRIX_KEYS, Case, ConfigError, atomic_write, case_keys, check_case_value, matrix, parse_robot, parse_toml,
+    build_model, reject_unknown, resolve_case, table)
+
 
 class LogError(ValueError):
     """A bad log file; the message names the line and column."""
 
 
-def log_columns(num_tendons: int = 2) -> list[str]:
-    return ["x", "y", "theta", *(f"tau{i + 1}" for i in range(num_tendons))]
+def log_columns(model) -> list[str]:
+    """The columns a log of `model`'s measurements needs (the planar robot: x, y,
+    theta, tau1…taun). A model whose measurement is stored in more coordinates than its
+    tangent (a rotation as a quaternion) has no CSV layout here yet."""
+    space = model.measurement_space
+    if space.size != space.dim:
+        raise ConfigError(f"contforce estimate has no log layout for a measurement stored in {space.size} "
+                          f"coordinates with a {space.dim}-dimensional tangent yet")
+    return list(space.names)
 
 
-def read_log(path: str | Path, num_tendons: int = 2):
-    """Read a log. Returns `(t, z, extra)`: times (T,) or None, measurements z (T,
-    3+n) = [x, y, θ, τ1…τn] in SI units, and the names of unused columns."""
+def read_log(path: str | Path, columns: list[str]):
+    """Read a log with the measurement `columns` (`log_columns(model)`). Returns `(t, z,
+    extra)`: times (T,) or None, measurements z (T, m) in that order, SI units, and
+    the names of unused columns."""
     name = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8-sig")
@@ -40,9 +54,9 @@ def read_log(path: str | Path, num_tendons: int = 2):
     rows = list(csv.reader(io.StringIO(text)))
     if not rows or not any(c.strip() for c in rows[0]):
         raise LogError(f"{name}: empty file; the first line must be a header naming the columns "
-                       f"{', '.join(['t', *log_columns(num_tendons)])}")
+                       f"{', '.join(['t', *columns])}")
     header = [c.strip() for c in rows[0]]
-    needed = log_columns(num_tendons)
+    needed = list(columns)
     missing = [c for c in needed if c not in header]
     if missing:
         raise LogError(f"{name}: missing column(s) {', '.join(repr(c) for c in missing)} in the header "
@@ -96,18 +110,56 @@ def estimate_from_log(robot, filt, z):
     return np.asarray(steps.F_mean), np.asarray(steps.F_cov), np.asarray(steps.ok)
 
 
-def write_estimates(path: Path, t, F_mean, F_cov, ok) -> None:
-    """The estimates as CSV: `row, [t,] Fx, Fy, var_Fx, cov_FxFy, var_Fy, ok` (SI: N, N²)."""
-    from .sweep._store import atomic_write
-
+def write_estimates(path: Path, t, F_mean, F_cov, ok, names=("Fx", "Fy")) -> None:
+    """The estimates as CSV: `row, [t,]` the load components (`names`, the model's
+    `load_names`), the covariance's upper triangle row by row (`var_Fx, cov_FxFy,
+    var_Fy` for the planar robot), `ok` (SI: N, N²)."""
+    d = len(names)
+    pairs = [(i, j) for i in range(d) for j in range(i, d)]
+    cov_names = [f"var_{names[i]}" if i == j else f"cov_{names[i]}{names[j]}" for i, j in pairs]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["row", *(["t"] if t is not None else []), "Fx", "Fy", "var_Fx", "cov_FxFy", "var_Fy", "ok"])
-    for i in range(len(F_mean)):
-        w.writerow([i, *([repr(float(t[i]))] if t is not None else []),
-                    *(repr(float(v)) for v in (F_mean[i, 0], F_mean[i, 1], F_cov[i, 0, 0], F_cov[i, 0, 1],
-                                               F_cov[i, 1, 1])), int(ok[i])])
+    w.writerow(["row", *(["t"] if t is not None else []), *names, *cov_names, "ok"])
+    for k in range(len(F_mean)):
+        values = [F_mean[k, i] for i in range(d)] + [F_cov[k, i, j] for i, j in pairs]
+        w.writerow([k, *([repr(float(t[k]))] if t is not None else []),
+                    *(repr(float(v)) for v in values), int(ok[k])])
     atomic_write(Path(path), buf.getvalue())
+
+
+# --- the `[robot]` and `[estimate]` tables of `contforce estimate` ---------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimateConfig:
+    robot: dict
+    case: Case  # the filter and noise keys (scenario unused)
+    source: str
+
+
+def parse_estimate_config(text: str | None, *, source: str = "config", filter: str | None = None) -> EstimateConfig:
+    """Parse `[robot]` and `[estimate]` (the filter and noise keys of a sweep case; no
+    grids) for `contforce estimate`; `filter` overrides `[estimate] filter`."""
+    raw = parse_toml(text, source)
+    reject_unknown("", raw, {"robot", "estimate"})
+    robot = parse_robot(table("robot", raw.get("robot", {})))
+    model = build_model(robot)
+    keys = case_keys(robot)
+    usable = [k for k in keys if k not in ("scenario", "converge_threshold_mN")]
+    est = table("estimate", raw.get("estimate", {}))
+    reject_unknown("estimate", est, {*usable, *MATRIX_KEYS})
+    if filter is not None:
+        est["filter"] = filter
+    params = {}
+    for key in keys:
+        value = est.get(key, keys[key][1]) if key in usable else None
+        if isinstance(value, list):
+            raise ConfigError(f"estimate.{key}: a single value is needed here, got a list")
+        params[key] = None if value is None else check_case_value(
+            "--filter" if key == "filter" and filter is not None else f"estimate.{key}", key, value, keys)
+    mats = {k: matrix(f"estimate.{k}", est[k]) if k in est else None for k in MATRIX_KEYS}
+    case = resolve_case("estimate", params, mats, {}, robot, model)
+    return EstimateConfig(robot, case, text or "")
 
 
 def plot_estimates(path: Path, t, F_mean, F_cov, title: str) -> None:

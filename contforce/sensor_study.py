@@ -17,13 +17,13 @@ import csv
 import io
 import json
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from .sweep._config import (
-    ROBOT_KEYS, ConfigError, _build_robot, _check_type, _table, _unknown, FILTERS, PRESET_SCENARIOS)
+from .apps import (
+    FILTERS, ConfigError, atomic_write, build_model, check_out_dir, check_type, model_entry, parse_robot,
+    parse_toml, reject_unknown, table)
 
 SENSOR_KEYS = {
     "tau_mNm": (list, [12.0, 6.0], "the configuration studied: tendon moments (mN m)"),
@@ -46,21 +46,15 @@ SENSOR_KEYS = {
 
 
 def parse_sensor_config(text: str | None, source: str = "config") -> dict:
-    raw = {}
-    if text is not None:
-        try:
-            raw = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as error:
-            raise ConfigError(f"{source}: not valid TOML: {error}") from None
-    _unknown("", raw, {"robot", "sensors"})
-    robot_raw = _table("robot", raw.get("robot", {}))
-    _unknown("robot", robot_raw, ROBOT_KEYS)
-    robot = {k: _check_type(f"robot.{k}", robot_raw[k], kind) for k, (kind, _, _) in ROBOT_KEYS.items()
-             if k in robot_raw}
-    _build_robot(robot)
-    n = len(robot.get("tendon_terminations", [0, 0]))
-    sens = _table("sensors", raw.get("sensors", {}))
-    _unknown("sensors", sens, SENSOR_KEYS)
+    raw = parse_toml(text, source)
+    reject_unknown("", raw, {"robot", "sensors"})
+    robot = parse_robot(table("robot", raw.get("robot", {})))
+    if robot.get("model", "planar") != "planar":
+        raise ConfigError("robot.model: contforce sensors studies the planar robot (its workspace map is "
+                          f"over (τ1, τ2)), got {robot['model']!r}")
+    n = build_model(robot).num_actuators
+    sens = table("sensors", raw.get("sensors", {}))
+    reject_unknown("sensors", sens, SENSOR_KEYS)
     cfg = {}
     for key, (kind, default, _) in SENSOR_KEYS.items():
         value = sens.get(key, default)
@@ -71,11 +65,11 @@ def parse_sensor_config(text: str | None, source: str = "config") -> dict:
         if key == "allocation_tau_mNm":
             if not (isinstance(value, list) and value and all(isinstance(r, list) for r in value)):
                 raise ConfigError(f"{where} must be a list of τ vectors, got {value!r}")
-            cfg[key] = [_check_type(f"{where}[{i}]", r, list) for i, r in enumerate(value)]
+            cfg[key] = [check_type(f"{where}[{i}]", r, list) for i, r in enumerate(value)]
             if any(len(r) != n for r in cfg[key]):
                 raise ConfigError(f"{where}: every τ needs {n} values")
             continue
-        value = _check_type(where, value, kind)
+        value = check_type(where, value, kind)
         if kind in (int, float) and key != "mc_trials" and value <= 0:
             raise ConfigError(f"{where} must be positive, got {value!r}")
         if key == "mc_trials" and value < 0:
@@ -96,14 +90,13 @@ def parse_sensor_config(text: str | None, source: str = "config") -> dict:
         raise ConfigError("sensors.grid_points must be at least 2")
     if cfg["mc_filter"] not in FILTERS:
         raise ConfigError(f"sensors.mc_filter must be one of {', '.join(FILTERS)}, got {cfg['mc_filter']!r}")
-    if cfg["mc_scenario"] not in PRESET_SCENARIOS:
-        raise ConfigError(f"sensors.mc_scenario must be one of {', '.join(PRESET_SCENARIOS)}")
+    presets = model_entry("planar").scenarios
+    if cfg["mc_scenario"] not in presets:
+        raise ConfigError(f"sensors.mc_scenario must be one of {', '.join(presets)}")
     return {"robot": robot, "sensors": cfg}
 
 
 def _csv(path: Path, header, rows) -> None:
-    from .sweep._store import atomic_write
-
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -123,14 +116,12 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
     import optimistix as optx
 
     from . import analysis as an
-    from .simulation import monte_carlo_rmse, paper_test1, paper_test2
-    from .sweep._config import CASE_KEYS, Case, build_filter, fill_filter_defaults
+    from .apps import build_filter, case_keys, fill_filter_defaults
+    from .simulation import monte_carlo_rmse
 
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {str(out)!r} exists and is not a directory")
+    out = check_out_dir(out)
     s = config["sensors"]
-    robot = _build_robot(config["robot"])
+    robot = build_model(config["robot"])
     N = s["measurements"]
     sig1 = np.array([s["position_sigma_mm"] * 1e-3] * 2 + [math.radians(s["angle_sigma_deg"])]
                     + [s["tau_sigma_mNm"] * 1e-3] * 2)
@@ -164,12 +155,11 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
     mc_grad = [math.nan] * 5
     mc_value = math.nan
     if s["mc_trials"] > 0:
-        scenario = paper_test1() if s["mc_scenario"] == "test1" else paper_test2()
-        params = {k: v[1] for k, v in CASE_KEYS.items()}
+        scenario = model_entry("planar").scenarios[s["mc_scenario"]]()
+        params = {k: v[1] for k, v in case_keys(config["robot"]).items()}
         params["filter"] = s["mc_filter"]
         fill_filter_defaults(params)
-        case = Case("mc", params, None, None)
-        f = lambda sg: monte_carlo_rmse(robot, scenario, lambda Q: build_filter(case, Q), sg,
+        f = lambda sg: monte_carlo_rmse(robot, scenario, lambda Q: build_filter(params, Q, robot), sg,
                                         num_trials=s["mc_trials"], num_average=N, final_steps=10)
         value, grad = eqx.filter_jit(lambda sg: (f(sg), jax.jacfwd(f)(sg)))(jnp.asarray(sig1))
         mc_value, mc_grad = float(value), np.asarray(grad)
@@ -218,8 +208,6 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
     _csv(out / "allocation.csv", ["sensor", "given_sigma", "optimal_sigma", "unit", "optimal_budget_share",
                                   "given_budget_share"], alloc_rows)
     results.update(allocation=alloc, map=bmap, rmap=rmap, grid=(t1, t2))
-
-    from .sweep._store import atomic_write
 
     atomic_write(out / "config.json", json.dumps(config, indent=2) + "\n")
     _plots(out, robot, tau, F, sig, dirs, rows, (t1, t2), bmap, rmap, sig1, alloc_rows, alloc, s)

@@ -168,7 +168,7 @@ ax.set_xlabel("τ1 (mN m)"); ax.set_ylabel("τ2 (mN m)");
 print("best configuration in the grid: %.2f mN, worst finite: %.0f mN" % (np.nanmin(worst), np.nanmax(worst[np.isfinite(worst)])))""",
     """md:## Which sensor improvement buys most""",
     """s = cf.bound_sensitivities(robot, tau, F, sig)
-for name, e in zip(cf.sensor_names(2), np.asarray(s.elasticity)):
+for name, e in zip(cf.sensor_names(robot), np.asarray(s.elasticity)):
     print(f"{name:6s} elasticity {e:.3f}")
 print("sum:", float(jnp.sum(s.elasticity)), "(the bound is homogeneous of degree 1 in the sigmas)")""",
     """md:## The required accuracy for 5 mN in every direction""",
@@ -182,7 +182,7 @@ assert abs(float(check) - 5e-3) < 1e-9""",
     """taus = jnp.array([[12e-3, 6e-3], [6e-3, 3e-3], [-6e-3, -3e-3], [-12e-3, -6e-3]])
 am = cf.bound_map(robot, taus, F, sig)
 a = cf.allocate_budget(am.J, am.C, sig, sig**2)
-for name, given, best in zip(cf.sensor_names(2), np.asarray(sig), np.asarray(a.sigmas)):
+for name, given, best in zip(cf.sensor_names(robot), np.asarray(sig), np.asarray(a.sigmas)):
     print(f"{name:6s} sigma x {best / given:.3g}")
 print(f"mean worst force sigma: {float(a.baseline) * 1e3:.2f} -> {float(a.objective) * 1e3:.2f} mN at the same cost")
 assert float(a.objective) < float(a.baseline)""",

@@ -159,7 +159,7 @@ def test_failed_solves_are_masked_and_counted():
     assert ok.tolist() == [True, True, True, False, True, True]
     assert np.all(np.isfinite(np.asarray(steps.F_mean)))
     np.testing.assert_array_equal(np.asarray(steps.F_mean[3]), np.asarray(steps.F_mean[2]))
-    metrics = cf.simulation.summarize(
+    metrics = cf.summarize(
         np.asarray(steps.F_mean)[None], np.asarray(steps.F_cov)[None], ok[None]
     )
     assert metrics["solver_failures"] == 1 and np.isfinite(metrics["final_rmse"])

@@ -290,7 +290,7 @@ def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
     independently by SciPy's Nelder-Mead from the prior; the EKF (one iteration) does not."""
     from scipy.optimize import minimize
 
-    from contforce.estimation._filters import GaussianState
+    from contforce.estimation import GaussianState
 
     x = jnp.array([10e-3, 5e-3, 0.0, 0.0])
     P = jnp.diag(jnp.array([1e-8, 1e-8, 4e-6, 4e-6]))
@@ -321,14 +321,14 @@ def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
 class _CountingModel(cf.LinearForceModel):
     """A linear model that counts how often a filter's step traces it."""
 
-    def predict(self, tau, F, *, solver=None):
+    def predict(self, tau, F):
         _TRACED.append("predict")
-        return super().predict(tau, F, solver=solver)
+        return super().predict(tau, F)
 
-    def linearize(self, tau, F, *, solver=None):
+    def linearize(self, tau, F):
         _TRACED.append("linearize")
         p = self.p0 + self.J @ tau + self.C @ F
-        return p, self.J, self.C, jnp.array(True)
+        return cf.Linearization(p, self.J, self.C, cf.RESULTS.successful)
 
 
 _TRACED: list[str] = []

@@ -344,7 +344,7 @@ def test_past_buckling_is_either_a_true_equilibrium_or_a_reported_failure():
 def test_newton_residual_derivatives_match_finite_differences():
     """The shooting residual's custom JVP (value and slope from one integration) in u(0)
     and in τ and F, against central differences."""
-    params = lambda t, f: (ROBOT, t, f, jnp.zeros(()))  # noqa: E731
+    params = lambda t, f: (shooting.without_solver(ROBOT), t, f, jnp.zeros(()))  # noqa: E731
     residual = lambda u, t, f: shooting._newton_residual_fn(u, params(t, f), cf.ShootingSolver())  # noqa: E731
     u, F = jnp.array(1.0), jnp.array([30.0, 30.0]) * MN
     d_u, d_tau, d_F = jax.jacfwd(residual, argnums=(0, 1, 2))(u, TAU_PAPER, F)

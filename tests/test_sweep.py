@@ -76,7 +76,7 @@ def test_grid_config_expands_into_configurations(tmp_path, run_cli):
     # One Monte Carlo: the sweep's summary is what cf.monte_carlo gives for the same
     # configuration and seed (the same trial function and metrics, one device here).
     import contforce as cf
-    from contforce.sweep._config import parse_config
+    from contforce.sweep import parse_config
     from contforce.sweep._run import Prepared
 
     for row, item in zip(rows, Prepared(parse_config(GRID)).items):
@@ -137,7 +137,8 @@ def test_config_builds_the_adaptive_and_jump_test_filters():
     jump_window or process noise is refused."""
     import contforce as cf
     from contforce.sweep import ConfigError
-    from contforce.sweep._config import build_filter, parse_config
+    from contforce.apps import build_filter
+    from contforce.sweep import parse_config
 
     text = """
 [[case]]
@@ -152,7 +153,8 @@ process_force_sigma_mN = 0.0
 """
     a, r = parse_config(text).cases
     Q = np.eye(5) * 1e-6
-    fa, fr = build_filter(a, Q), build_filter(r, Q)
+    robot = cf.PlanarTendonRobot()
+    fa, fr = build_filter(a.params, Q, robot), build_filter(r.params, Q, robot)
     assert isinstance(fa, cf.AdaptiveWindowMAP) and fa.max_window == 100 and fa.threshold == 20.0
     assert np.allclose(np.asarray(fa.P_F0), np.eye(2) * 0.2**2)
     assert isinstance(fr, cf.RecursiveEKF) and fr.jump_window == 12 and not np.any(np.asarray(fr.W_F))

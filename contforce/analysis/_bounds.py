@@ -1,7 +1,8 @@
 r"""Cramér–Rao lower bounds on the tip force.
 
-One measurement $z = [g(\tau, F); \tau] + v$, $v \sim N(0, Q)$, with τ and F both
-unknown: the Fisher information of $(\tau, F)$ is $A^\top Q^{-1} A$ with
+One measurement $z = [g(\tau, F) \oplus v_p;\ \tau + v_\tau]$, $v \sim N(0, Q)$ (on
+any `cf.AbstractForceModel`, Q and J, C in the measurement's tangent space), with τ
+and F both unknown: the Fisher information of $(\tau, F)$ is $A^\top Q^{-1} A$ with
 $A = \begin{bmatrix} J & C \\ I & 0 \end{bmatrix}$, and the bound on F is the force
 block of its inverse, i.e. the inverse of the Schur complement
 
@@ -20,29 +21,27 @@ from jaxtyping import Array, ArrayLike, Float
 from .._linalg import psd_solve, symmetrize
 
 
-def force_information(model, tau, F, Q, *, solver=None) -> Float[Array, "2 2"]:
-    """The Fisher information on F from one measurement, τ marginalised (SI, 1/N²).
-
-    `solver`: the model's `ShootingSolver` (default: reverse-mode capable, so the
-    information can be differentiated with `jax.grad`)."""
-    n = model.num_tendons
-    kwargs = {} if solver is None else {"solver": solver}
-    _, J, C, _ = model.linearize(jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float), **kwargs)
-    A = jnp.block([[J, C], [jnp.eye(n), jnp.zeros((n, 2))]])
+def force_information(model, tau, F, Q) -> Float[Array, "d d"]:
+    """The Fisher information on F (d, d) from one measurement, τ marginalised (SI,
+    1/N²). Differentiable with `jax.grad` and `jax.jacfwd` (the model's solver
+    supports both by default)."""
+    n = model.num_actuators
+    lin = model.linearize(jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float))
+    A = model.measurement_jacobian(lin.J, lin.C)
     info = A.T @ psd_solve(jnp.asarray(Q, dtype=float), A)
     I_tt, I_tF, I_FF = info[:n, :n], info[:n, n:], info[n:, n:]
     return symmetrize(I_FF - I_tF.T @ psd_solve(I_tt, I_tF))
 
 
 def force_crlb(model, tau: ArrayLike, F: ArrayLike, Q: ArrayLike, num_measurements: int | ArrayLike = 1):
-    """The Cramér–Rao bound (2, 2), in N², on F from `num_measurements` independent
-    measurements z = [g(τ, F); τ] + v, v ~ N(0, Q) at the same (τ, F)."""
+    """The Cramér–Rao bound (d, d), in N², on F from `num_measurements` independent
+    measurements z = [g(τ, F) ⊕ v_p; τ + v_τ], v ~ N(0, Q) at the same (τ, F)."""
     info = force_information(model, tau, F, Q) * num_measurements
     return symmetrize(jnp.linalg.inv(info))
 
 
 def trajectory_force_crlb(model, taus: ArrayLike, F: ArrayLike, Q: ArrayLike):
-    """The bound (2, 2) on a static force F seen over a trajectory τ_t (T, n), one
+    """The bound (d, d) on a static force F seen over a trajectory τ_t (T, n), one
     measurement per step with covariance Q and each step's τ_t unknown (measured)."""
     infos = jax.vmap(lambda t: force_information(model, t, F, Q))(jnp.asarray(taus, dtype=float))
     return symmetrize(jnp.linalg.inv(jnp.sum(infos, axis=0)))

@@ -1,13 +1,16 @@
 r"""Sensor-accuracy studies: which force directions can be sensed, how accurate the
 sensors must be, and where a sensor budget is best spent.
 
-Sensors are independent, one σ per measured quantity, in the measurement order
-$z = [x, y, \theta, \tau_1, \dots, \tau_n]$ (SI: m, m, rad, N m): $Q = \mathrm{diag}(\sigma^2)$.
+Sensors are independent, one σ per measured quantity, in the order of the
+measurement's tangent space (`sensor_names(model)`; for the planar robot
+$[x, y, \theta, \tau_1, \dots, \tau_n]$, SI: m, m, rad, N m): $Q = \mathrm{diag}(\sigma^2)$.
+The first k σ's are the output's (the pose sensor's; k = J's rows), the rest the
+actuators'.
 Every quantity is a smooth function of σ, τ, F and the robot's parameters, and its
 derivatives come from `jax.grad`/`jax.jacfwd` through the solver.
 
 The *worst-direction force σ* at a configuration is $\sqrt{\lambda_{\max}(B)}$ for the
-Cramér–Rao bound $B$ (2×2): the standard deviation that an efficient estimator
+Cramér–Rao bound $B$ (d×d): the standard deviation that an efficient estimator
 reaches along the least observable force direction. Resolving a force σ target "in
 every direction" means this is at most the target.
 """
@@ -23,29 +26,37 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float
 
 from .._linalg import psd_solve, symmetrize
+from .._spaces import Euclidean, ProductSpace
 
-SENSOR_NAMES = ("x", "y", "theta")
+
+def sensor_names(model) -> tuple[str, ...]:
+    """The name of each sensor σ, in order: the model's measurement components."""
+    return model.measurement_space.names
 
 
-def sensor_names(num_tendons: int) -> tuple[str, ...]:
-    return SENSOR_NAMES + tuple(f"tau{i + 1}" for i in range(num_tendons))
+def position_rows(model) -> int:
+    """How many leading output rows are a position (m): the output's first part if it
+    is a vector space, else all of them."""
+    space = model.output_space
+    first = space.parts[0] if isinstance(space, ProductSpace) else space
+    return first.dim if isinstance(first, Euclidean) else space.dim
 
 
 def _information_from_jacobians(J, C, sigmas):
-    """Force information (2×2) with τ unknown, from J, C and sensor σ's.
+    """Force information (d×d) with τ unknown, from J, C and sensor σ's.
 
     With z_p = g(τ, F) + v_p and z_τ = τ + v_τ, eliminating τ leaves
     z_p − J z_τ ≈ C F + (v_p − J v_τ), so the information is
     Cᵀ (R_p + J Σ_τ Jᵀ)⁻¹ C: the Schur complement of the joint information, in a
     form that stays well conditioned as the pose noise R_p goes to zero."""
-    R_p = jnp.diag(sigmas[:3] ** 2)
-    S = R_p + (J * sigmas[3:] ** 2) @ J.T
+    k = J.shape[0]
+    R_p = jnp.diag(sigmas[:k] ** 2)
+    S = R_p + (J * sigmas[k:] ** 2) @ J.T
     return symmetrize(C.T @ psd_solve(S, C))
 
 
-def _min_eig_2x2(M):
-    a, b, c = M[0, 0], M[0, 1], M[1, 1]
-    return 0.5 * (a + c) - jnp.sqrt(0.25 * (a - c) ** 2 + b**2)
+def _min_eig(M):
+    return jnp.linalg.eigvalsh(M)[0]
 
 
 def _bound_from_jacobians(J, C, sigmas):
@@ -55,18 +66,18 @@ def _bound_from_jacobians(J, C, sigmas):
 def worst_force_sigma_from_jacobians(J, C, sigmas) -> Float[Array, ""]:
     """√λ_max of the bound = 1/√λ_min of the force information, from precomputed J
     and C (cheap: no model solve); +inf where a force direction is unobservable."""
-    lam = _min_eig_2x2(_information_from_jacobians(J, C, sigmas))
+    lam = _min_eig(_information_from_jacobians(J, C, sigmas))
     return jnp.where(lam > 0, 1.0 / jnp.sqrt(jnp.where(lam > 0, lam, 1.0)), jnp.inf)
 
 
 def _jacobians(model, tau, F):
-    _, J, C, _ = model.linearize(jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float))
-    return J, C
+    lin = model.linearize(jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float))
+    return lin.J, lin.C
 
 
 def worst_force_sigma(model, tau: ArrayLike, F: ArrayLike, sigmas: ArrayLike) -> Float[Array, ""]:
     """The worst-direction force σ (N) from one measurement with sensor σ's `sigmas`
-    (3+n,), SI. Differentiable in every argument."""
+    (the measurement's tangent dimension), SI. Differentiable in every argument."""
     J, C = _jacobians(model, tau, F)
     return worst_force_sigma_from_jacobians(J, C, jnp.asarray(sigmas, dtype=float))
 
@@ -74,50 +85,51 @@ def worst_force_sigma(model, tau: ArrayLike, F: ArrayLike, sigmas: ArrayLike) ->
 class SensableDirections(NamedTuple):
     """The force directions a configuration can and cannot sense.
 
-    - `sigma` (2,): the bound's σ along its principal directions, best first (N);
-    - `directions` (2, 2): those directions as columns (unit force vectors);
-    - `compliance_singular_values` (2,): of C's position rows (m/N), largest first;
-    - `compliance_directions` (2, 2): the force directions (columns) that move the
+    - `sigma` (d,): the bound's σ along its principal directions, best first (N);
+    - `directions` (d, d): those directions as columns (unit force vectors);
+    - `compliance_singular_values`: of C's position rows (m/N), largest first;
+    - `compliance_directions` (d, ·): the force directions (columns) that move the
       tip most and least: the right singular vectors of C's position rows.
     """
 
-    sigma: Float[Array, "2"]
-    directions: Float[Array, "2 2"]
-    compliance_singular_values: Float[Array, "2"]
-    compliance_directions: Float[Array, "2 2"]
+    sigma: Float[Array, " d"]
+    directions: Float[Array, "d d"]
+    compliance_singular_values: Float[Array, " r"]
+    compliance_directions: Float[Array, "d r"]
 
 
 def sensable_directions(model, tau: ArrayLike, F: ArrayLike, sigmas: ArrayLike) -> SensableDirections:
     """The singular directions of the force-to-measurement map at (τ, F): of the
     compliance C alone, and of the bound with sensor noise σ's and τ unknown."""
     J, C = _jacobians(model, tau, F)
-    return sensable_directions_from_jacobians(J, C, sigmas)
+    return sensable_directions_from_jacobians(J, C, sigmas, position_rows(model))
 
 
-def sensable_directions_from_jacobians(J, C, sigmas) -> SensableDirections:
-    """`sensable_directions` from precomputed J and C."""
+def sensable_directions_from_jacobians(J, C, sigmas, position_rows: int | None = None) -> SensableDirections:
+    """`sensable_directions` from precomputed J and C, whose first `position_rows`
+    rows are the position's (default: all rows)."""
     B = _bound_from_jacobians(J, C, jnp.asarray(sigmas, dtype=float))
     vals, vecs = jnp.linalg.eigh(B)
-    _, s, vt = jnp.linalg.svd(C[:2])
+    _, s, vt = jnp.linalg.svd(C[: C.shape[0] if position_rows is None else position_rows], full_matrices=False)
     return SensableDirections(jnp.sqrt(jnp.clip(vals, 0.0)), vecs, s, vt.T)
 
 
 def workspace_grid(tau1: ArrayLike, tau2: ArrayLike) -> Float[Array, "G 2"]:
-    """All (τ1, τ2) pairs of two 1-D ranges, τ1 varying fastest within each τ2 row:
-    shape (len(tau2)·len(tau1), 2)."""
+    """All (τ1, τ2) pairs of two 1-D ranges (a two-actuator workspace), τ1 varying
+    fastest within each τ2 row: shape (len(tau2)·len(tau1), 2)."""
     t1, t2 = jnp.meshgrid(jnp.asarray(tau1, dtype=float), jnp.asarray(tau2, dtype=float))
     return jnp.stack([t1.ravel(), t2.ravel()], axis=-1)
 
 
 class BoundMap(NamedTuple):
     """The bound over a grid of actuations (G points): `worst_sigma`, `best_sigma` (N),
-    `worst_direction` (G, 2) the least observable force direction, `J`, `C`."""
+    `worst_direction` (G, d) the least observable force direction, `J`, `C`."""
 
     worst_sigma: Float[Array, " G"]
     best_sigma: Float[Array, " G"]
-    worst_direction: Float[Array, "G 2"]
-    J: Float[Array, "G 3 n"]
-    C: Float[Array, "G 3 2"]
+    worst_direction: Float[Array, "G d"]
+    J: Float[Array, "G k n"]
+    C: Float[Array, "G k d"]
 
 
 @eqx.filter_jit
@@ -126,10 +138,10 @@ def bound_map(model, taus: ArrayLike, F: ArrayLike, sigmas: ArrayLike) -> BoundM
     sig = jnp.asarray(sigmas, dtype=float)
 
     def one(tau):
-        _, J, C, _ = model.linearize(tau, jnp.asarray(F, dtype=float))
-        vals, vecs = jnp.linalg.eigh(_information_from_jacobians(J, C, sig))
+        lin = model.linearize(tau, jnp.asarray(F, dtype=float))
+        vals, vecs = jnp.linalg.eigh(_information_from_jacobians(lin.J, lin.C, sig))
         inv_sqrt = lambda v: jnp.where(v > 0, 1.0 / jnp.sqrt(jnp.where(v > 0, v, 1.0)), jnp.inf)
-        return inv_sqrt(vals[0]), inv_sqrt(vals[1]), vecs[:, 0], J, C
+        return inv_sqrt(vals[0]), inv_sqrt(vals[-1]), vecs[:, 0], lin.J, lin.C
 
     w, b, d, J, C = jax.vmap(one)(jnp.asarray(taus, dtype=float))
     return BoundMap(w, b, d, J, C)
@@ -158,14 +170,14 @@ def bound_sensitivities_from_jacobians(J, C, sigmas) -> Sensitivities:
     return Sensitivities(value, grad, grad * sig / value)
 
 
-def _pose_scaled(sigmas, k):
-    return sigmas.at[:3].multiply(k)
+def _pose_scaled(sigmas, rows, k):
+    return sigmas.at[:rows].multiply(k)
 
 
 class RequiredAccuracy(NamedTuple):
     """The largest pose-sensor accuracy that resolves the target.
 
-    `scale` k: the pose σ's (x, y, θ) must be at most k times the given ones (σ's of
+    `scale` k: the pose σ's (the output's: x, y, θ for the planar robot) must be at most k times the given ones (σ's of
     the actuators unchanged); `worst_sigma` the bound's worst σ at that k (equal to
     the target); `limit` the worst σ with a nearly perfect pose sensor (k = 1e-6); `feasible`
     False where even that misses the target (then `scale` is 0)."""
@@ -182,7 +194,7 @@ def required_pose_scale_from_jacobians(J, C, sigmas, target) -> RequiredAccuracy
     log 1e6]: a coarse bisection brackets the root, then Newton's method (optimistix)
     polishes it to 1e-12. k = inf where even 1e6× the given pose σ's meet the target."""
     sig = jnp.asarray(sigmas, dtype=float)
-    f = lambda k: worst_force_sigma_from_jacobians(J, C, _pose_scaled(sig, k))
+    f = lambda k: worst_force_sigma_from_jacobians(J, C, _pose_scaled(sig, J.shape[0], k))
     lo, hi = jnp.log(1e-6), jnp.log(1e6)
     limit = f(jnp.exp(lo))
     feasible = limit < target
@@ -239,8 +251,8 @@ class Allocation(NamedTuple):
 @eqx.filter_jit
 def allocate_budget(Js, Cs, sigmas, weights, *, rtol=1e-8, atol=1e-10, max_steps=500) -> Allocation:
     """Spread the budget of `sigmas` (its `sensor_cost`) over the sensors to minimise
-    the mean worst-direction force σ over configurations (J, C stacked, (G, 3, n) and
-    (G, 3, 2)). The budget constraint holds exactly: 1/σ_i² = budget·share_i/w_i with
+    the mean worst-direction force σ over configurations (J, C stacked, (G, k, n) and
+    (G, k, d)). The budget constraint holds exactly: 1/σ_i² = budget·share_i/w_i with
     share = softmax(logits); the logits are found by BFGS (optimistix)."""
     sig = jnp.asarray(sigmas, dtype=float)
     w = jnp.asarray(weights, dtype=float)

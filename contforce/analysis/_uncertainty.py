@@ -5,27 +5,37 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from .._linalg import check_covariance, symmetrize
-from ..mechanics import PlanarTendonRobot, tip_pose_and_jacobians
+from .._model import check_model
+from .._results import RESULTS
+
+
+def _linearize_or_raise(model, tau, F):
+    check_model(model)
+    lin = model.linearize(jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float))
+    return lin.result.error_if(lin, lin.result != RESULTS.successful)
 
 
 def pose_from_actuation_uncertainty(
-    robot: PlanarTendonRobot, mu_tau: ArrayLike, Sigma_tau: ArrayLike, F: ArrayLike = (0.0, 0.0)
-) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
-    r"""Paper eq. 12: for $\tau \sim N(\mu_\tau, \Sigma_\tau)$ and a known force,
-    $\mu_p = g(\mu_\tau, F)$ and $\Sigma_p = J \Sigma_\tau J^\top$ (SI units)."""
-    check_covariance("Sigma_tau", Sigma_tau, robot.num_tendons)
-    p, J, _, _ = tip_pose_and_jacobians(robot, mu_tau, jnp.asarray(F, dtype=float), throw=True)
-    return p, symmetrize(J @ jnp.asarray(Sigma_tau) @ J.T)
+    robot, mu_tau: ArrayLike, Sigma_tau: ArrayLike, F: ArrayLike | None = None
+) -> tuple[Float[Array, " size"], Float[Array, "dim dim"]]:
+    r"""Paper eq. 12: for $\tau \sim N(\mu_\tau, \Sigma_\tau)$ and a known force (default
+    zero), $\mu_p = g(\mu_\tau, F)$ and $\Sigma_p = J \Sigma_\tau J^\top$ (SI units; the
+    covariance in the output's tangent space). Raises if the model solve fails."""
+    check_covariance("Sigma_tau", Sigma_tau, robot.num_actuators)
+    F = jnp.zeros(robot.load_dim) if F is None else F
+    lin = _linearize_or_raise(robot, mu_tau, F)
+    return lin.value, symmetrize(lin.J @ jnp.asarray(Sigma_tau) @ lin.J.T)
 
 
 def pose_from_force_uncertainty(
-    robot: PlanarTendonRobot, tau: ArrayLike, mu_F: ArrayLike, Sigma_F: ArrayLike
-) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
+    robot, tau: ArrayLike, mu_F: ArrayLike, Sigma_F: ArrayLike
+) -> tuple[Float[Array, " size"], Float[Array, "dim dim"]]:
     r"""Paper eq. 14: for $F \sim N(\mu_F, \Sigma_F)$ and known actuation,
-    $\mu_p = g(\tau, \mu_F)$ and $\Sigma_p = C \Sigma_F C^\top$ (SI units)."""
-    check_covariance("Sigma_F", Sigma_F, 2)
-    p, _, C, _ = tip_pose_and_jacobians(robot, tau, mu_F, throw=True)
-    return p, symmetrize(C @ jnp.asarray(Sigma_F) @ C.T)
+    $\mu_p = g(\tau, \mu_F)$ and $\Sigma_p = C \Sigma_F C^\top$ (SI units; the covariance
+    in the output's tangent space). Raises if the model solve fails."""
+    check_covariance("Sigma_F", Sigma_F, robot.load_dim)
+    lin = _linearize_or_raise(robot, tau, mu_F)
+    return lin.value, symmetrize(lin.C @ jnp.asarray(Sigma_F) @ lin.C.T)
 
 
 def ellipse(

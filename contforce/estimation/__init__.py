@@ -1,15 +1,17 @@
-"""Estimation: the paper's EKF and principled force filters behind one interface."""
+"""Estimation: the paper's EKF and principled force filters behind one interface,
+one module per family (`_paper`, `_kalman`, `_window`) on the shared pieces of
+`_base`. Every filter runs on any `cf.AbstractForceModel`."""
 
-from ._filters import (
+from ._base import (
     AbstractForceFilter as AbstractForceFilter,
     FilterStep as FilterStep,
-    GaussianState as GaussianState,
-    IteratedEKF as IteratedEKF,
-    PaperEKF as PaperEKF,
-    RecursiveEKF as RecursiveEKF,
-    SlidingWindowMAP as SlidingWindowMAP,
-    AdaptiveWindowMAP as AdaptiveWindowMAP,
-    UnscentedKF as UnscentedKF,
     run_filter as run_filter,
 )
-from ._paper_ekf import paper_ekf_step as paper_ekf_step, paper_ekf_update as paper_ekf_update
+from ._kalman import (
+    GaussianState as GaussianState,
+    IteratedEKF as IteratedEKF,
+    RecursiveEKF as RecursiveEKF,
+    UnscentedKF as UnscentedKF,
+)
+from ._paper import PaperEKF as PaperEKF, paper_ekf_step as paper_ekf_step, paper_ekf_update as paper_ekf_update
+from ._window import AdaptiveWindowMAP as AdaptiveWindowMAP, SlidingWindowMAP as SlidingWindowMAP

@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-if TYPE_CHECKING:
-    from ._shooting import RodSolution, ShootingSolver
+from .._model import AbstractForceModel, Linearization, Prediction
+from .._spaces import SO2, Euclidean, ProductSpace
+from ._shooting import RodSolution, ShootingSolver, jacobians, solve_rod, tip_pose, tip_pose_and_jacobians
 
 
 PAPER_LENGTH = 0.242  # m
@@ -59,7 +58,7 @@ def _check_terminations(terms: np.ndarray, length: float) -> None:
         )
 
 
-class PlanarTendonRobot(eqx.Module):
+class PlanarTendonRobot(AbstractForceModel):
     r"""A planar, tendon-driven continuum robot: an inextensible, unshearable elastic
     rod (a planar elastica) of length $L$ and bending stiffness $EI$, clamped at its
     base, bent by tendons that terminate at arc lengths $s_1 < \dots < s_n \le L$,
@@ -90,6 +89,13 @@ class PlanarTendonRobot(eqx.Module):
     - `tendon_terminations`: arc lengths (m) where the tendons terminate, strictly
         increasing in $(0, L]$; default $(L/2, L)$. The number of entries is the number
         of actuators, so `tau` has that length.
+    - `solver`: the `ShootingSolver` every solve of this robot uses (a strategy, as in
+        diffrax); default `ShootingSolver()`.
+
+    As a force-sensing model (`cf.AbstractForceModel`) its actuation is τ (n), its
+    load the tip force F (2), its output the tip pose on $\mathbb R^2 \times SO(2)$
+    (angle residuals wrapped), and `linearize` gives $p$, J and C from one
+    forward-mode pass.
 
     SI units throughout: m, rad, N, N m.
     """
@@ -100,6 +106,7 @@ class PlanarTendonRobot(eqx.Module):
     bending_stiffness: Float[Array, ""]
     tendon_terminations: Float[Array, " n"]
     has_free_tip_segment: bool = eqx.field(static=True)
+    solver: ShootingSolver
 
     def __init__(
         self,
@@ -109,7 +116,11 @@ class PlanarTendonRobot(eqx.Module):
         *,
         EI: ArrayLike | None = None,
         tendon_terminations: ArrayLike | None = None,
+        solver: ShootingSolver | None = None,
     ):
+        if solver is not None and not isinstance(solver, ShootingSolver):
+            raise TypeError(f"PlanarTendonRobot: solver must be a ShootingSolver, got {type(solver).__name__}")
+        self.solver = ShootingSolver() if solver is None else solver
         _check_positive("length", length, "m")
         self.length = jnp.asarray(length, dtype=float)
         if EI is None:
@@ -180,48 +191,52 @@ class PlanarTendonRobot(eqx.Module):
             out.append((start, self.length, None))
         return out
 
-    # The public model API. The implementation lives in `_shooting.py`.
+    # The model interface (`cf.AbstractForceModel`).
+
+    @property
+    def num_actuators(self) -> int:
+        return self.num_tendons
+
+    @property
+    def load_dim(self) -> int:
+        return 2
+
+    @property
+    def load_names(self) -> tuple[str, ...]:
+        return ("Fx", "Fy")
+
+    @property
+    def output_space(self) -> ProductSpace:
+        return ProductSpace(Euclidean(("x", "y")), SO2("theta"))
+
+    def predict(self, tau, F) -> Prediction:
+        """The tip pose at `(tau, F)` and the solve's result, never raising."""
+        sol = solve_rod(self, tau, F)
+        return Prediction(sol.tip_pose, sol.result)
+
+    def linearize(self, tau, F) -> Linearization:
+        """The tip pose, J and C at `(tau, F)` from one forward-mode pass, never raising
+        (NaNs and the failure's `result` on a failed solve)."""
+        p, J, C, sol = tip_pose_and_jacobians(self, tau, F)
+        return Linearization(p, J, C, sol.result)
+
+    # The robot's own API (see `contforce.solve_rod` and friends).
 
     def solve(self, tau, F, **kwargs) -> RodSolution:
         """Solve the boundary-value problem; see `contforce.solve_rod`."""
-        from ._shooting import solve_rod
-
         return solve_rod(self, tau, F, **kwargs)
 
     def tip_pose(self, tau, F, **kwargs) -> Float[Array, "3"]:
         """The tip pose $p = g(\\tau, F) = [x, y, \\theta]$ (m, m, rad); see
         `contforce.tip_pose`."""
-        from ._shooting import tip_pose
-
         return tip_pose(self, tau, F, **kwargs)
 
     def jacobians(self, tau, F, **kwargs) -> tuple[Float[Array, "3 n"], Float[Array, "3 2"]]:
         """$J = \\partial p/\\partial\\tau$ (3×n) and $C = \\partial p/\\partial F$ (3×2) by
         `jax.jacfwd`; see `contforce.jacobians`."""
-        from ._shooting import jacobians
-
         return jacobians(self, tau, F, **kwargs)
-
-    def linearize(self, tau, F, *, solver: ShootingSolver | None = None):
-        """The model interface the filters use: `(p, J, C, ok)` at `(tau, F)`, never
-        raising (`ok` False and NaNs on a failed solve)."""
-        from ._shooting import ShootingSolver, tip_pose_and_jacobians
-
-        p, J, C, sol = tip_pose_and_jacobians(
-            self, tau, F, solver=ShootingSolver() if solver is None else solver
-        )
-        return p, J, C, sol.converged
-
-    def predict(self, tau, F, *, solver: ShootingSolver | None = None):
-        """The model interface the filters use: `(p, ok)` at `(tau, F)`, never raising."""
-        from ._shooting import ShootingSolver, solve_rod
-
-        sol = solve_rod(self, tau, F, solver=ShootingSolver() if solver is None else solver)
-        return sol.tip_pose, sol.converged
 
     def tip_pose_and_jacobians(self, tau, F, **kwargs):
         """`(p, J, C, solution)` in one forward-mode pass; see
         `contforce.tip_pose_and_jacobians`."""
-        from ._shooting import tip_pose_and_jacobians
-
         return tip_pose_and_jacobians(self, tau, F, **kwargs)

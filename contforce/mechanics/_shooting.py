@@ -30,7 +30,7 @@ Design (see also the README):
 from __future__ import annotations
 
 import functools as ft
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import diffrax as dfx
 import equinox as eqx
@@ -44,7 +44,8 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._results import RESULTS
 from ._integrator import FixedStepAdjoint, UnrolledRungeKutta, fixed_step_solve
-from ._robot import PlanarTendonRobot
+if TYPE_CHECKING:
+    from ._robot import PlanarTendonRobot
 
 
 class ShootingSolver(eqx.Module):
@@ -419,6 +420,13 @@ def _check_inputs(robot: PlanarTendonRobot, tau, F, moment):
     return tau.astype(dtype), F.astype(dtype), moment.astype(dtype)
 
 
+def without_solver(robot):
+    """The robot without its `solver` field: the solver is a strategy, not a
+    differentiable parameter, so it travels as the custom JVPs' non-differentiable
+    argument and the robot's arrays as their primals."""
+    return eqx.tree_at(lambda r: r.solver, robot, None, is_leaf=lambda x: x is None)
+
+
 @eqx.filter_jit
 def solve_rod(
     robot: PlanarTendonRobot,
@@ -427,7 +435,7 @@ def solve_rod(
     *,
     moment: ArrayLike = 0.0,
     u0: ArrayLike | None = None,
-    solver: ShootingSolver = ShootingSolver(),
+    solver: ShootingSolver | None = None,
     throw: bool = False,
     curve_points: int | None = None,
 ) -> RodSolution:
@@ -440,7 +448,7 @@ def solve_rod(
     - `F`: tip force `[Fx, Fy]` (N), in the base frame.
     - `moment`: tip moment M (N m), default 0.
     - `u0`: a warm start for the base curvature (1/m); default: the linearised guess.
-    - `solver`: a `ShootingSolver`.
+    - `solver`: a `ShootingSolver`; default the robot's own (`robot.solver`).
     - `throw`: if True, raise a runtime error (also inside jit) when the solve fails.
         With the default False nothing raises; read `result`.
     - `curve_points`: if given, also sample the backbone at this many points per segment.
@@ -449,6 +457,9 @@ def solve_rod(
     `RESULTS.successful`, so a failed solve can never pass for a valid pose.
     """
     tau, F, moment = _check_inputs(robot, tau, F, moment)
+    if solver is None:
+        solver = robot.solver
+    robot = without_solver(robot)
     if u0 is None:
         guess = lax.stop_gradient(_initial_guess(robot, tau, F, moment))
     else:

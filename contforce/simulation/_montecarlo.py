@@ -14,19 +14,20 @@ import numpy as np
 from scipy.stats import chi2
 
 from .._linalg import check_covariance
+from .._model import check_model
 from ..estimation import AbstractForceFilter, run_filter
-from ..mechanics import PlanarTendonRobot
 from ._measurements import simulate_measurements, true_measurements
 from ._scenarios import Scenario
 
-CHI2_2_1SIGMA = float(chi2.ppf(0.682689492, 2))
-CHI2_2_3SIGMA = float(chi2.ppf(0.997300204, 2))
+#: The probability mass inside a Gaussian's 1σ and 3σ intervals: the coverage of the
+#: 1σ / 3σ ellipsoids (χ²_d quantiles) in any load dimension d.
+P_1SIGMA, P_3SIGMA = 0.682689492, 0.997300204
 
 
 class MonteCarloResult(eqx.Module):
     """Per-trial, per-step results (NumPy arrays, SI units) and summary metrics.
 
-    - `F_est` (N, T, 2), `F_cov` (N, T, 2, 2), `F_true` (T, 2), `error` (N, T, 2),
+    - `F_est` (N, T, d), `F_cov` (N, T, d, d), `F_true` (T, d), `error` (N, T, d),
       `ok` (N, T) whether each step's solve succeeded.
     - `metrics`: a dict of summary numbers (see `summarize`).
     """
@@ -41,9 +42,9 @@ class MonteCarloResult(eqx.Module):
 
 def run_trials(filt, model, z_true, Q_sensor, num_average, seed, indices):
     """The Monte Carlo trial function, shared by `monte_carlo`, `contforce sweep` and
-    the figures: trial i (for each i of `indices`) filters `z_true` plus noise drawn
+    the figures: trial i (for each i of `indices`) filters `z_true` ⊕ noise drawn
     from `fold_in(PRNGKey(seed), i)` (the mean of `num_average` draws of
-    N(0, Q_sensor)). Returns the stacked `FilterStep`s, shape (len(indices), T, ...).
+    N(0, Q_sensor), in the model's measurement space). Returns the stacked `FilterStep`s, shape (len(indices), T, ...).
     Compiled once per process for each filter type, model and shape: the covariances,
     `num_average` and `seed` are traced values, so another seed or sensor does not
     recompile; the indices may be sharded over devices."""
@@ -53,21 +54,23 @@ def run_trials(filt, model, z_true, Q_sensor, num_average, seed, indices):
 
 @eqx.filter_jit
 def _run_trials(filt, model, z_true, Q_sensor, num_average, seed, indices):
+    space = model.measurement_space
+
     def one(i):
-        return run_filter(filt, model, trial_measurements(z_true, Q_sensor, num_average, seed, i))
+        return run_filter(filt, model, trial_measurements(z_true, Q_sensor, num_average, seed, i, space))
 
     return jax.vmap(one)(indices)
 
 
-def trial_measurements(z_true, Q_sensor, num_average, seed, i):
+def trial_measurements(z_true, Q_sensor, num_average, seed, i, space=None):
     """The measurements of Monte Carlo trial `i` (what `run_trials` filters): noise
-    from `fold_in(PRNGKey(seed), i)`."""
+    from `fold_in(PRNGKey(seed), i)`, in `space` (a model's `measurement_space`)."""
     key = jax.random.fold_in(jax.random.PRNGKey(seed), i)
-    return simulate_measurements(key, z_true, Q_sensor, num_average)
+    return simulate_measurements(key, z_true, Q_sensor, num_average, space)
 
 
 def monte_carlo(
-    robot: PlanarTendonRobot,
+    robot,
     scenario: Scenario,
     filt: AbstractForceFilter,
     Q_sensor,
@@ -81,7 +84,7 @@ def monte_carlo(
 ) -> MonteCarloResult:
     """Run `num_trials` trials of `filt` on noisy measurements of `scenario`.
 
-    **Arguments:** `Q_sensor` the covariance of one raw measurement; each step's
+    **Arguments:** `robot` any model (`cf.AbstractForceModel`); `Q_sensor` the covariance of one raw measurement; each step's
     measurement is the mean of `num_average` raw ones (tell the filter
     `Q_sensor/num_average`); `seed`; `batch_size` trials brought back to the host at a
     time (bounds memory). `device_batch`: trials per compiled call, the last call
@@ -95,7 +98,8 @@ def monte_carlo(
     """
     if num_trials < 1 or batch_size < 1 or num_average < 1 or (device_batch is not None and device_batch < 1):
         raise ValueError("num_trials, batch_size, device_batch and num_average must be positive integers")
-    check_covariance("Q_sensor", Q_sensor, 3 + robot.num_tendons)
+    check_model(robot, "robot")
+    check_covariance("Q_sensor", Q_sensor, robot.measurement_space.dim)
     z_true, ok_true = true_measurements(robot, scenario)
     if not bool(jnp.all(ok_true)):
         bad = int(np.argmin(np.asarray(ok_true)))
@@ -123,8 +127,8 @@ class ErrorStatistics:
     stored results reduce in bounded memory, in fixed blocks). The one implementation
     behind `summarize`, `monte_carlo`'s metrics and `contforce sweep`'s summary.
 
-    `add(error, F_cov, ok)` takes a block's force errors (N, T, 2), reported
-    covariances (N, T, 2, 2) and per-step success flags (N, T); failed steps are
+    `add(error, F_cov, ok)` takes a block's force errors (N, T, d), reported
+    covariances (N, T, d, d) and per-step success flags (N, T); failed steps are
     masked out of every statistic and counted. `metrics()` returns the dict that
     `summarize` documents."""
 
@@ -132,17 +136,20 @@ class ErrorStatistics:
         self.converge_threshold = float(converge_threshold)
         self._sums = None
         self._ttc = []
+        self._dim = None
 
     def add(self, error, F_cov, ok) -> None:
         error, F_cov, ok = np.asarray(error), np.asarray(F_cov), np.asarray(ok, dtype=bool)
         sq = np.sum(error**2, axis=-1)
         safe_cov = np.where(ok[..., None, None], F_cov, np.eye(F_cov.shape[-1]))
         m2 = np.einsum("ntI,ntIJ,ntJ->nt", error, np.linalg.inv(safe_cov), error)
+        d = self._dim = error.shape[-1]
+        in1, in3 = chi2.ppf([P_1SIGMA, P_3SIGMA], d)
         sums = np.stack([
             np.where(ok, sq, 0.0).sum(axis=0),
             np.where(ok, m2, 0.0).sum(axis=0),
-            (ok & (m2 <= CHI2_2_1SIGMA)).sum(axis=0),
-            (ok & (m2 <= CHI2_2_3SIGMA)).sum(axis=0),
+            (ok & (m2 <= in1)).sum(axis=0),
+            (ok & (m2 <= in3)).sum(axis=0),
             ok.sum(axis=0),
         ])
         self._sums = sums if self._sums is None else self._sums + sums
@@ -158,7 +165,7 @@ class ErrorStatistics:
         cnt = np.maximum(count, 1)
         rmse = np.sqrt(sq / cnt)
         nees = m2 / cnt
-        lo, hi = chi2.ppf([0.025, 0.975], 2 * N) / N
+        lo, hi = chi2.ppf([0.025, 0.975], self._dim * N) / N
         converged = ttc[ttc >= 0]
         return dict(
             rmse=rmse,
@@ -185,7 +192,7 @@ def summarize(error, F_cov, ok, converge_threshold=5e-3) -> dict:
     - `rmse` (T,) force RMSE per step (N), `final_rmse` at t = T−1, `mean_rmse` over
       the steps;
     - `nees` (T,) mean normalised estimation error squared eᵀP⁻¹e, `nees_bounds` the
-      two-sided 95% χ² bounds of a mean of N trials (2 dof), and
+      two-sided 95% χ² bounds of a mean of N trials (d dof each), and
       `fraction_steps_nees_in_bounds`;
     - `coverage_1sigma`, `coverage_3sigma` (T,): the fraction of trials whose true
       force lies inside the reported 1σ / 3σ ellipse (and their final values);
@@ -202,7 +209,8 @@ def summarize(error, F_cov, ok, converge_threshold=5e-3) -> dict:
 def monte_carlo_rmse(robot, scenario: Scenario, make_filter, sigmas, *, num_trials: int, seed: int = 0,
                      num_average=1, final_steps: int = 1):
     r"""The force RMSE (N) of a filter over `num_trials` trials, as a differentiable
-    function of the sensor σ's (3+n,) (SI): trial i's noise is `sigmas/√num_average`
+    function of the sensor σ's (one per tangent component of the measurement, SI):
+    trial i's noise is `sigmas/√num_average`
     times standard normals drawn from `fold_in(PRNGKey(seed), i)` (common random
     numbers: the same draws for every σ), and `make_filter(Q)` builds the filter,
     told $Q = \mathrm{diag}(\sigma^2)/N$. The RMSE is over the last `final_steps`
@@ -210,7 +218,8 @@ def monte_carlo_rmse(robot, scenario: Scenario, make_filter, sigmas, *, num_tria
     forward mode): which sensor improvement lowers a real filter's error most."""
     sig = jnp.asarray(sigmas, dtype=float)
     z_true, _ = true_measurements(robot, scenario)
-    T, m = z_true.shape
+    T, m = z_true.shape[0], sig.shape[0]
+    space = robot.measurement_space
     base = jax.random.PRNGKey(seed)
     normals = jax.vmap(lambda i: jax.random.normal(jax.random.fold_in(base, i), (T, m)))(jnp.arange(num_trials))
     scale = sig / jnp.sqrt(num_average)
@@ -218,7 +227,7 @@ def monte_carlo_rmse(robot, scenario: Scenario, make_filter, sigmas, *, num_tria
     F_true = scenario.F
 
     def one(n):
-        steps = run_filter(filt, robot, z_true + n * scale)
+        steps = run_filter(filt, robot, jax.vmap(space.retract)(z_true, n * scale))
         return jnp.sum((steps.F_mean[-final_steps:] - F_true[-final_steps:]) ** 2, axis=-1)
 
     return jnp.sqrt(jnp.mean(jax.vmap(one)(normals)))

@@ -15,17 +15,17 @@ MN = 1e-3
 
 
 class Scenario(eqx.Module):
-    """True actuation `tau` (T, n) in N m and tip force `F` (T, 2) in N, one row per
-    step t = 0…T−1."""
+    """True actuation `tau` (T, n) and load `F` (T, d), SI (for the planar robot N m
+    and the tip force in N), one row per step t = 0…T−1."""
 
     tau: Float[Array, "T n"]
-    F: Float[Array, "T 2"]
+    F: Float[Array, "T d"]
     name: str = eqx.field(static=True, default="scenario")
 
     def __check_init__(self):
-        if self.tau.ndim != 2 or self.F.ndim != 2 or self.F.shape[1] != 2:
+        if self.tau.ndim != 2 or self.F.ndim != 2:
             raise ValueError(
-                f"Scenario {self.name!r}: tau must be (T, n) and F (T, 2), got {self.tau.shape} and {self.F.shape}"
+                f"Scenario {self.name!r}: tau must be (T, n) and F (T, d), got {self.tau.shape} and {self.F.shape}"
             )
         if self.tau.shape[0] != self.F.shape[0]:
             raise ValueError(f"Scenario {self.name!r}: tau and F must have the same number of steps")
@@ -107,11 +107,13 @@ def _profile(spec: Mapping[str, Any], t: np.ndarray, width: int, where: str) -> 
     return vec("amplitude") * np.sin(2 * np.pi * t / period + float(spec.get("phase", 0.0)))[:, None]
 
 
-def scenario_from_spec(spec: Mapping[str, Any], num_tendons: int = 2) -> Scenario:
+def scenario_from_spec(spec: Mapping[str, Any], num_tendons: int = 2, load_dim: int = 2) -> Scenario:
     """Build a scenario from plain data (e.g. a TOML table), without code changes.
 
     `spec = {"name": ..., "steps": T, "tau": [profile, ...], "force": [profile, ...]}`;
-    each list of profiles is summed. Profiles (values in mN m for τ, mN for F):
+    each list of profiles is summed, with `num_tendons` actuator and `load_dim` load
+    components (a model's `num_actuators` and `load_dim`). Profiles (values in mN m
+    for τ, mN for F):
     `{"kind": "hold", "value": [..]}`, `{"kind": "step", "at": t, "value": [..]}`,
     `{"kind": "ramp", "from": [..], "to": [..], "start": t0, "stop": t1}` (held
     outside [t0, t1]), `{"kind": "sinusoid", "amplitude": [..], "period": steps,
@@ -128,7 +130,7 @@ def scenario_from_spec(spec: Mapping[str, Any], num_tendons: int = 2) -> Scenari
     t = np.arange(steps)
     name = str(spec.get("name", "scenario"))
     out = {}
-    for key, width, unit in (("tau", num_tendons, MNM), ("force", 2, MN)):
+    for key, width, unit in (("tau", num_tendons, MNM), ("force", load_dim, MN)):
         total = np.zeros((steps, width))
         for i, prof in enumerate(spec.get(key, [])):
             total = total + _profile(prof, t, width, f"scenario.{key}[{i}]")

@@ -43,7 +43,9 @@ def plot_sweep(store, prepared, rows, folder: Path, *, max_trials: int = 20000) 
             med = np.nanmedian(F_est, axis=0)
             lo, hi = np.nanpercentile(F_est, [5, 95], axis=0)
             t = np.arange(F_est.shape[1])
-            for i, (name, color) in enumerate((("Fx", "tab:orange"), ("Fy", "tab:purple"))):
+            colors = ("tab:orange", "tab:purple", "tab:green", "tab:brown", "tab:pink", "tab:olive")
+            for i, name in enumerate(prepared.robot.load_names):
+                color = colors[i % len(colors)]
                 a2.fill_between(t, lo[:, i] * 1e3, hi[:, i] * 1e3, color=color, alpha=0.2, lw=0)
                 a2.plot(t, med[:, i] * 1e3, color=color, lw=1.2, label=f"median {name} estimate (5–95 %)")
                 a2.plot(t, store.F_true[c][:, i] * 1e3, color=color, ls="--", lw=1.0, label=f"true {name}")

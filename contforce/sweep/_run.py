@@ -22,15 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._config import (
-    ConfigError,
-    SweepConfig,
-    build_filter,
-    build_robot,
-    case_scenario,
-    sensor_covariance,
-)
-from ._store import SweepStore, atomic_write
+from ..apps import ConfigError, atomic_write, build_filter, sensor_covariance
+from ._config import SweepConfig, build_robot, case_scenario
+from ._store import SweepStore
 
 #: Trials per block when reducing the stored results to the summary (fixed, so the
 #: summary does not depend on chunk size).
@@ -81,11 +75,10 @@ class Prepared:
 
         self.config = config
         self.robot = build_robot(config)
-        n = self.robot.num_tendons
         self.items = []
         for case in config.cases:
-            scenario = case_scenario(config, case, n)
-            Q = sensor_covariance(case, n)
+            scenario = case_scenario(config, case, self.robot)
+            Q = sensor_covariance(config.robot, case.params, case.sensor_covariance, self.robot)
             average = case.params["average"]
             z_true, ok = measure(self.robot, scenario)
             ok = np.asarray(ok)
@@ -99,7 +92,7 @@ class Prepared:
             crlb = np.linalg.inv(info[static_from:].sum(axis=0))
             self.items.append(dict(
                 case=case, scenario=scenario, z_true=z_true, Q=Q, average=average,
-                filter=build_filter(case, Q / average),
+                filter=build_filter(case.params, Q / average, self.robot, case.Sigma_F),
                 crlb=float(np.sqrt(np.trace(crlb))),
             ))
 
@@ -132,7 +125,7 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
     devices = list(devices)
     prepared = Prepared(config)
     store = SweepStore(out, config, [it["scenario"].num_steps for it in prepared.items],
-                       [np.asarray(it["scenario"].F) for it in prepared.items])
+                       [np.asarray(it["scenario"].F) for it in prepared.items], prepared.robot.load_names)
     store.check_compatible()  # refuse before any work, touching nothing
     store.create_or_open()
 
@@ -216,7 +209,7 @@ def summarize_store(store: SweepStore, prepared: Prepared) -> list[dict]:
 def _cell(v) -> str:
     if isinstance(v, float):
         return repr(v)
-    return str(v)
+    return "" if v is None else str(v)
 
 
 def write_summary(path: Path, rows: list[dict]) -> None:

@@ -24,33 +24,23 @@ from pathlib import Path
 
 import numpy as np
 
-from ._config import ConfigError, SweepConfig
+from ..apps import ConfigError, atomic_write
+from ._config import SweepConfig
 
 STORE = "results.zarr"
 PROGRESS = ".progress"
 
 
-def atomic_write(path: Path, data: str | bytes) -> None:
-    """Write a file so that it is either absent or complete: a temporary file in the
-    same folder, flushed and fsync-ed, then renamed over `path`."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    mode = "wb" if isinstance(data, bytes) else "w"
-    with open(tmp, mode) as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 class SweepStore:
     """The results store of one sweep in DIR (see the module docstring)."""
 
-    def __init__(self, out: Path, config: SweepConfig, steps: list[int], F_true: list[np.ndarray]):
+    def __init__(self, out: Path, config: SweepConfig, steps: list[int], F_true: list[np.ndarray],
+                 load_names=("Fx", "Fy")):
         self.out = Path(out)
         self.config = config
         self.steps = steps
         self.F_true = F_true
+        self.load_names = tuple(load_names)
         self.fingerprint = config.fingerprint()
         self.num_trials = config.sweep["trials"]
         self.chunk = config.sweep["chunk_trials"]
@@ -98,8 +88,10 @@ class SweepStore:
         per_config = {}
         for key in cases[0].params:
             values = [c.params[key] for c in cases]
+            if any(v is None for v in values):  # a key this configuration's filter does not use
+                values = [np.nan if v is None else float(v) for v in values]
             per_config[key] = ("config", np.asarray(values))
-        F_true = np.full((C, T, 2), np.nan)
+        F_true = np.full((C, T, len(self.load_names)), np.nan)
         for i, f in enumerate(self.F_true):
             F_true[i, : len(f)] = f
         ds = xr.Dataset(
@@ -111,8 +103,8 @@ class SweepStore:
                 config=np.asarray([c.name for c in cases]),
                 trial=np.arange(N),
                 step=np.arange(T),
-                component=np.asarray(["Fx", "Fy"]),
-                component2=np.asarray(["Fx", "Fy"]),
+                component=np.asarray(self.load_names),
+                component2=np.asarray(self.load_names),
                 **per_config,
             ),
             attrs=dict(
@@ -133,7 +125,8 @@ class SweepStore:
                    {"long_name": "the model solves behind this step succeeded"}),
         }
         for name, (dims, dtype, fill, attrs) in specs.items():
-            shape = tuple({"config": C, "trial": N, "step": T, "component": 2, "component2": 2}[d] for d in dims)
+            d = len(self.load_names)
+            shape = tuple({"config": C, "trial": N, "step": T, "component": d, "component2": d}[k] for k in dims)
             chunks = (1, self.chunk, *shape[2:])
             arr = group.create_array(name, shape=shape, chunks=chunks, dtype=dtype, fill_value=fill)
             arr.attrs.update({"_ARRAY_DIMENSIONS": list(dims), **attrs})

@@ -1,0 +1,248 @@
+"""The models and filters a config can name, with their keys.
+
+A **model entry** says how a config's `[robot]` table builds a model: its keys
+(type, default, meaning; the defaults read from the constructor's signature), the
+sensor σ keys of a case and how they make the sensor covariance Q, and its built-in
+scenarios. `[robot] model = "planar"` (the default) is `cf.PlanarTendonRobot`; a new
+robot model registers one entry (`register_model`) and every command can run it.
+
+A **filter entry** maps a case's filter keys to the filter class's fields; the keys
+whose default is the class's own (the prior, the iterations, the window, the
+thresholds) read it from the class, so the config and the class cannot disagree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from ._config import ConfigError, check_type, reject_unknown
+
+MN, MNM = 1e-3, 1e-3
+
+
+# --- models ---------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelEntry:
+    """How the commands build and measure one kind of model.
+
+    - `name`: the `[robot] model` value.
+    - `build(keys) -> model`: the model from the validated `[robot]` keys (SI).
+    - `keys`: the `[robot]` keys, `{key: (type, default or None, meaning)}`.
+    - `sensor_keys`: a case's sensor σ keys, `{key: (type, default, meaning)}`.
+    - `sensor_sigmas(values, model) -> σ`: one σ per tangent component of the
+      measurement (SI), from the sensor keys' values; None if the model has no σ
+      keys (then a case gives `sensor_covariance`).
+    - `scenarios`: built-in scenarios, `{name: () -> cf.Scenario}`.
+    """
+
+    name: str
+    build: Callable[[dict], Any]
+    keys: Mapping[str, tuple[type, Any, str]] = dataclasses.field(default_factory=dict)
+    sensor_keys: Mapping[str, tuple[type, Any, str]] = dataclasses.field(default_factory=dict)
+    sensor_sigmas: Callable[[dict, Any], np.ndarray] | None = None
+    scenarios: Mapping[str, Callable[[], Any]] = dataclasses.field(default_factory=dict)
+
+
+MODELS: dict[str, ModelEntry] = {}
+
+
+def register_model(entry: ModelEntry) -> ModelEntry:
+    """Make a model available to every command as `[robot] model = entry.name`."""
+    MODELS[entry.name] = entry
+    return entry
+
+
+def signature_defaults(cls, meanings: Mapping[str, tuple[type, str]]) -> dict[str, tuple[type, Any, str]]:
+    """Config keys `{name: (type, default, meaning)}` for constructor arguments of
+    `cls`, each default read from its signature."""
+    params = inspect.signature(cls.__init__).parameters
+    out = {}
+    for name, (kind, meaning) in meanings.items():
+        default = params[name].default
+        out[name] = (kind, None if default is inspect.Parameter.empty else default, meaning)
+    return out
+
+
+def _planar_entry() -> ModelEntry:
+    from ..mechanics import PlanarTendonRobot
+    from ..simulation import paper_test1, paper_test2
+
+    keys = signature_defaults(PlanarTendonRobot, {
+        "length": (float, "backbone length (m)"),
+        "diameter": (float, "backbone diameter (m)"),
+        "youngs_modulus": (float, "Young's modulus (Pa)"),
+        "tendon_terminations": (list, "arc lengths where the tendons end (m); default L/2, L"),
+    })
+
+    def build(values):
+        kwargs = dict(values)
+        if "tendon_terminations" in kwargs:
+            kwargs["tendon_terminations"] = tuple(kwargs["tendon_terminations"])
+        return PlanarTendonRobot(**kwargs)
+
+    def sigmas(v, model):
+        return np.array([v["position_sigma_mm"] * 1e-3] * 2 + [math.radians(v["angle_sigma_deg"])]
+                        + [v["tau_sigma_mNm"] * MNM] * model.num_actuators)
+
+    return ModelEntry(
+        name="planar", build=build, keys=keys,
+        sensor_keys={
+            "position_sigma_mm": (float, 1.0, "tip-position sensor σ per axis (mm)"),
+            "angle_sigma_deg": (float, 1.0, "tip-angle sensor σ (deg)"),
+            "tau_sigma_mNm": (float, 1.0, "actuator-moment sensor σ per tendon (mN m)"),
+        },
+        sensor_sigmas=sigmas,
+        scenarios={"test1": paper_test1, "test2": paper_test2},
+    )
+
+
+def model_entry(name: str, where: str = "robot.model") -> ModelEntry:
+    """The entry of a model name, or a `ConfigError` naming the known ones."""
+    if not MODELS:
+        register_model(_planar_entry())
+    if name not in MODELS:
+        raise ConfigError(f"{where} must be one of {', '.join(sorted(MODELS))}, got {name!r}")
+    return MODELS[name]
+
+
+def parse_robot(raw: Mapping, where: str = "robot") -> dict:
+    """Validate a `[robot]` table: `model` (default "planar") and that model's keys
+    (their defaults filled). The model is built once here, so a bad value is reported
+    naming its field before any work."""
+    raw = dict(raw)
+    name = check_type(f"{where}.model", raw.pop("model", "planar"), str)
+    entry = model_entry(name, f"{where}.model")
+    reject_unknown(where, raw, {"model", *entry.keys})
+    robot = {"model": name} if name != "planar" else {}
+    for key, (kind, default, _) in entry.keys.items():
+        if key in raw:
+            robot[key] = check_type(f"{where}.{key}", raw[key], kind)
+        elif default is not None:
+            robot[key] = default
+    build_model(robot, where)
+    return robot
+
+
+def build_model(robot: Mapping, where: str = "robot"):
+    """The model a validated `[robot]` dict describes."""
+    values = dict(robot)
+    entry = model_entry(values.pop("model", "planar"), f"{where}.model")
+    try:
+        return entry.build(values)
+    except (ValueError, TypeError) as error:
+        raise ConfigError(f"{where}: {error}") from None
+
+
+def sensor_keys(robot: Mapping) -> dict:
+    """The sensor σ case keys of the model a `[robot]` dict names."""
+    return dict(model_entry(robot.get("model", "planar")).sensor_keys)
+
+
+def sensor_covariance(robot: Mapping, params: Mapping, matrix, model) -> np.ndarray:
+    """The raw-measurement covariance Q (SI): the case's `sensor_covariance` matrix if
+    given, else diag(σ²) from the model's sensor keys."""
+    if matrix is not None:
+        return np.asarray(matrix, dtype=float)
+    entry = model_entry(robot.get("model", "planar"))
+    if entry.sensor_sigmas is None:
+        raise ConfigError(f"model {entry.name!r} has no sensor σ keys: give sensor_covariance")
+    return np.diag(np.square(entry.sensor_sigmas(params, model)))
+
+
+# --- filters --------------------------------------------------------------------------------
+
+
+def class_default(cls, name: str):
+    """The default of field `name` of an equinox/dataclass filter class."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:  # pragma: no cover
+                return f.default_factory()
+    raise KeyError(f"{cls.__name__} has no default for {name!r}")
+
+
+def _sigma_mN(variance) -> float:
+    """A per-axis variance (N², a scalar default) as a σ in mN, to 12 digits."""
+    return float(f"{math.sqrt(float(variance)) / MN:.12g}")
+
+
+def _filter_classes() -> dict[str, type]:
+    from .. import estimation as est
+
+    return {"paper": est.PaperEKF, "recursive": est.RecursiveEKF, "iterated": est.IteratedEKF,
+            "unscented": est.UnscentedKF, "window": est.SlidingWindowMAP, "adaptive": est.AdaptiveWindowMAP}
+
+
+FILTERS = ("paper", "recursive", "iterated", "unscented", "window", "adaptive")
+
+#: The case keys whose default is the filter class's own: key -> {filter: (field, from field to key)}.
+_CLASS_DEFAULTS = {
+    "prior_force_sigma_mN": {f: ("P_F0", _sigma_mN) for f in FILTERS if f != "paper"},
+    "iterations": {"iterated": ("iterations", int), "window": ("iterations", int), "adaptive": ("iterations", int)},
+    "window": {"window": ("window", int), "adaptive": ("max_window", int)},
+    "jump_window": {"recursive": ("jump_window", int)},
+    "jump_threshold": {"recursive": ("jump_threshold", float)},
+    "change_threshold": {"adaptive": ("threshold", float)},
+}
+
+#: The filter keys of a case: type, default (None: the filter class's own, or unused by
+#: this filter), meaning.
+FILTER_KEYS: dict[str, tuple[type, Any, str]] = {
+    "Sigma_F_mN2": (float, 100.0, "paper filter: input force variance per axis (mN²)"),
+    "process_tau_sigma_mNm": (float, 0.5, "recursive/iterated/unscented: τ random-walk σ per step (mN m)"),
+    "process_force_sigma_mN": (float, 2.0, "recursive/iterated/unscented: force random-walk σ per step (mN); may be 0"),
+    "jump_window": (int, None, "recursive: candidate force-jump times in its jump test, in steps (default 0: no test)"),
+    "jump_threshold": (float, None, "recursive: χ²_d threshold of the jump test (default 16)"),
+    "prior_force_sigma_mN": (float, None, "force prior σ per axis (mN); default 50, window and adaptive 200"),
+    "window": (int, None, "window: steps in the sliding window (default 50); adaptive: steps buffered (default 100)"),
+    "change_threshold": (float, None, "adaptive: χ²_d threshold of the change-point test (default 16)"),
+    "iterations": (int, None, "iterated: Gauss–Newton iterations per step (default 3); window, adaptive: per step (default 2)"),
+}
+
+
+def fill_filter_defaults(params: dict) -> dict:
+    """Fill the filter keys left None with the named filter class's defaults (None
+    where the filter has no such field)."""
+    cls = _filter_classes()[params["filter"]]
+    for key, per_filter in _CLASS_DEFAULTS.items():
+        if params.get(key) is None and params["filter"] in per_filter:
+            field, convert = per_filter[params["filter"]]
+            params[key] = convert(class_default(cls, field))
+    return params
+
+
+def build_filter(params: Mapping, Q_filter: np.ndarray, model, Sigma_F=None):
+    """The filter a case's (filled) keys name, told the measurement covariance
+    `Q_filter`, sized for `model`; `Sigma_F` (N², d×d) overrides `Sigma_F_mN2`."""
+    import jax.numpy as jnp
+
+    p = params
+    cls = _filter_classes()[p["filter"]]
+    n, d = model.num_actuators, model.load_dim
+    Q = jnp.asarray(Q_filter)
+    if p["filter"] == "paper":
+        S = jnp.asarray(Sigma_F) if Sigma_F is not None else jnp.eye(d) * p["Sigma_F_mN2"] * MN**2
+        return cls(Q, S)
+    P_F0 = jnp.eye(d) * (p["prior_force_sigma_mN"] * MN) ** 2
+    if p["filter"] == "window":
+        return cls(Q, window=p["window"], P_F0=P_F0, iterations=p["iterations"])
+    if p["filter"] == "adaptive":
+        return cls(Q, max_window=p["window"], threshold=p["change_threshold"], P_F0=P_F0,
+                   iterations=p["iterations"])
+    W_tau = jnp.eye(n) * (p["process_tau_sigma_mNm"] * MNM) ** 2
+    W_F = jnp.eye(d) * (p["process_force_sigma_mN"] * MN) ** 2
+    if p["filter"] == "recursive":
+        return cls(Q, W_tau, W_F, P_F0=P_F0, jump_window=p["jump_window"], jump_threshold=p["jump_threshold"])
+    if p["filter"] == "iterated":
+        return cls(Q, W_tau, W_F, P_F0=P_F0, iterations=p["iterations"])
+    return cls(Q, W_tau, W_F, P_F0=P_F0)

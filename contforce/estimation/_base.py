@@ -1,0 +1,133 @@
+r"""The filter interface and the pieces every filter is built from.
+
+A filter is an `eqx.Module` with `init(model, z0) -> state` and
+`step(model, state, z) -> (state, FilterStep)`; `run_filter` scans it over a
+measurement sequence. `model` is any `cf.AbstractForceModel` (the planar robot,
+`cf.LinearForceModel`, …): a filter reads the actuator count, the load's dimension,
+the measurement's layout and its residual from the model, never from a literal.
+
+Measurements are $z = [g(\tau, F) \oplus v_p;\ \tau + v_\tau]$, $v \sim N(0, Q)$,
+with $Q$ (in the measurement's tangent space) the covariance the filter is told
+(Q/N for an N-average sensor). The state of the recursive filters is $x = [\tau, F]$.
+
+The shared pieces, as in dynamax: `linearized_measurement` (h, H and the solve's
+result at x), `joseph_update` (the Kalman update in Joseph form),
+`information_inverse`, `mahalanobis`, `load_prior`.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .._linalg import psd_solve, symmetrize
+from .._results import RESULTS, with_finite_check
+
+
+class FilterStep(eqx.Module):
+    """What a filter reports at each step: the load mean (d,) and covariance (d, d) in
+    SI units, and the `result` of the model solves and update behind this step (a
+    `cf.RESULTS`: a failed step leaves the filter's state unchanged and is counted,
+    never propagated; `ok` is `result == RESULTS.successful`)."""
+
+    F_mean: Float[Array, " d"]
+    F_cov: Float[Array, "d d"]
+    result: RESULTS
+
+    @property
+    def ok(self):
+        """Whether the step succeeded (a boolean array, batched like the step)."""
+        return jnp.asarray(self.result._value) == RESULTS.successful._value
+
+
+class AbstractForceFilter(eqx.Module):
+    """A force filter: a strategy passed to `run_filter` and `monte_carlo`."""
+
+    @abc.abstractmethod
+    def init(self, model, z0: Array):
+        """The initial state, given the model and the first measurement (for sizes)."""
+
+    @abc.abstractmethod
+    def step(self, model, state, z: Array):
+        """Consume one measurement; return `(new_state, FilterStep)`."""
+
+
+def run_filter(filt: AbstractForceFilter, model, zs: Float[Array, "T m"]) -> FilterStep:
+    """Run a filter over measurements `zs` (T, m) with `lax.scan`; returns the
+    `FilterStep` of every step, stacked along a leading time axis."""
+    state = filt.init(model, zs[0])
+
+    def body(state, z):
+        return filt.step(model, state, z)
+
+    _, steps = jax.lax.scan(body, state, zs)
+    return steps
+
+
+def mask(ok, new, old):
+    """`new` where `ok`, else `old`, leaf by leaf."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)
+
+
+def report(result, mean, cov) -> FilterStep:
+    """The `FilterStep` of a step whose solves and update ended with `result`: the
+    result turns `nonfinite` if the mean or covariance is not finite, and a failed
+    step reports a NaN covariance."""
+    result = with_finite_check(result, mean, cov)
+    ok = result == RESULTS.successful
+    return FilterStep(mean, jnp.where(ok, cov, jnp.nan), result)
+
+
+def as_matrix(value, d: int) -> Float[Array, "d d"]:
+    """A covariance given as a (d, d) matrix or as one variance per axis (a scalar)."""
+    value = jnp.asarray(value, dtype=float)
+    return value * jnp.eye(d) if value.ndim == 0 else value
+
+
+def as_vector(value, d: int) -> Float[Array, " d"]:
+    """A (d,) vector, or a scalar broadcast to d components."""
+    value = jnp.asarray(value, dtype=float)
+    return jnp.full(d, value) if value.ndim == 0 else value
+
+
+def linearized_measurement(model, x):
+    """At the state x = [τ, F]: the predicted measurement h = [g(τ, F); τ], its tangent
+    Jacobian H = [[J, C], [I, 0]] and the solve's result."""
+    n = model.num_actuators
+    lin = model.linearize(x[:n], x[n:])
+    return model.measurement(lin.value, x[:n]), model.measurement_jacobian(lin.J, lin.C), lin.result
+
+
+def joseph_update(x_prior, P_prior, H, residual, Q):
+    r"""The Kalman update with the Joseph-form covariance (stable for any gain):
+    $S = HP^-H^\top + Q$, $K = P^-H^\top S^{-1}$, $x = x^- + K r$,
+    $P = (I-KH)P^-(I-KH)^\top + KQK^\top$. Returns `(x, P, S, K)`."""
+    S = symmetrize(H @ P_prior @ H.T + Q)
+    K = psd_solve(S, H @ P_prior).T
+    x = x_prior + K @ residual
+    A = jnp.eye(P_prior.shape[0]) - K @ H
+    P = symmetrize(A @ P_prior @ A.T + K @ Q @ K.T)
+    return x, P, S, K
+
+
+def information_inverse(A):
+    """The inverse of a symmetric positive-definite matrix (any leading batch shape),
+    by Cholesky."""
+    if A.ndim > 2:
+        return jax.vmap(information_inverse)(A)
+    return symmetrize(psd_solve(A, jnp.eye(A.shape[-1], dtype=A.dtype)))
+
+
+def mahalanobis(A, x):
+    """xᵀA⁻¹x for a symmetric positive-definite A (any leading batch shape)."""
+    if A.ndim > 2:
+        return jax.vmap(mahalanobis)(A, x)
+    return x @ psd_solve(A, x)
+
+
+#: Added to a difference of covariances that may be singular (N²).
+DIFF_JITTER = 1e-12
