@@ -73,6 +73,23 @@ def test_paper_ekf_update_rejects_bad_input():
         cf.paper_ekf_update(ROBOT, z, np.zeros(2), Q, np.array([[1e-4, 1e-5], [0.0, 1e-4]]))
 
 
+def test_a_failed_solve_reports_why_through_the_filters():
+    """The solver's status reaches the caller as a RESULTS member, not a boolean: with
+    one Newton step allowed (the robot's own solver), the paper's EKF step reports
+    Newton running out of steps, and `paper_ekf_update` raises with that message."""
+    robot = cf.PlanarTendonRobot(solver=cf.ShootingSolver(max_newton_steps=1))
+    F = jnp.array([0.03, 0.03])
+    z = jnp.concatenate([ROBOT.tip_pose(jnp.asarray(TAU), F), jnp.asarray(TAU)])
+    mean, cov, result = cf.paper_ekf_step(robot, z, F, jnp.asarray(Q), jnp.asarray(SIGMA_F))
+    assert result == cf.RESULTS.newton_max_steps_reached
+    step = cf.PaperEKF(Q, SIGMA_F).step(robot, F, z)[1]
+    assert step.result == cf.RESULTS.newton_max_steps_reached and not bool(step.ok)
+    with pytest.raises(Exception, match="did not converge within"):
+        cf.paper_ekf_update(robot, z, F, Q, SIGMA_F)
+    # the same step with the default solver succeeds
+    assert cf.paper_ekf_step(ROBOT, z, F, jnp.asarray(Q), jnp.asarray(SIGMA_F))[2] == cf.RESULTS.successful
+
+
 def test_pose_uncertainty_propagation_eqs_12_and_14():
     Sigma_tau = np.eye(2) * 1e-6
     mu, cov = cf.pose_from_actuation_uncertainty(ROBOT, TAU, Sigma_tau)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import contforce as cf
-from helpers import DEVICE_BATCH
+from helpers import DEVICE_BATCH, exact_kalman
 
 ROBOT = cf.PlanarTendonRobot()
 Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
@@ -30,27 +30,9 @@ def _measurements(model, T=15, seed=0):
     return z + rng.multivariate_normal(np.zeros(5), Q, T)
 
 
-def _exact_kalman(model, zs, tau0_scale=100.0):
-    """The Kalman filter of the random-walk model, written out with NumPy."""
+def _exact_kalman(model, zs):
     p0, J, C = (np.asarray(a) for a in (model.p0, model.J, model.C))
-    H = np.block([[J, C], [np.eye(2), np.zeros((2, 2))]])
-    x = np.concatenate([zs[0, 3:], np.zeros(2)])
-    P = np.zeros((4, 4))
-    P[:2, :2] = tau0_scale * Q[3:, 3:]
-    P[2:, 2:] = P_F0
-    W = np.zeros((4, 4))
-    W[:2, :2], W[2:, 2:] = W_TAU, W_F
-    out = []
-    for t, z in enumerate(zs):
-        if t > 0:
-            P = P + W
-        S = H @ P @ H.T + Q
-        K = P @ H.T @ np.linalg.inv(S)
-        h = np.concatenate([p0, np.zeros(2)]) + H @ x
-        x = x + K @ (z - h)
-        P = (np.eye(4) - K @ H) @ P
-        out.append((x[2:].copy(), P[2:, 2:].copy()))
-    return out
+    return exact_kalman(J, C, np.concatenate([p0, np.zeros(2)]), Q, W_TAU, W_F, P_F0, zs)
 
 
 @pytest.mark.parametrize(

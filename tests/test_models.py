@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import contforce as cf
+from helpers import exact_kalman
 
 N_ACT, D = 3, 3
 RNG = np.random.default_rng(7)
@@ -59,27 +60,9 @@ def _so3_measurements(z_twin):
     return np.concatenate([z_twin[:, :3], np.asarray(rot), z_twin[:, 6:]], axis=1)
 
 
-def _exact_kalman(zs, tau0_scale=100.0):
-    """The Kalman filter of the random-walk model on the Euclidean twin, in NumPy."""
-    k = N_ACT + D
-    H = np.block([[J, C], [np.eye(N_ACT), np.zeros((N_ACT, D))]])
+def _exact_kalman(zs):
     h0 = np.concatenate([np.asarray(TWIN.p0), np.zeros(N_ACT)])
-    x = np.concatenate([zs[0, 6:], np.zeros(D)])
-    P = np.zeros((k, k))
-    P[:N_ACT, :N_ACT] = tau0_scale * Q[6:, 6:]
-    P[N_ACT:, N_ACT:] = P_F0
-    W = np.zeros((k, k))
-    W[:N_ACT, :N_ACT], W[N_ACT:, N_ACT:] = W_TAU, W_F
-    out = []
-    for t, z in enumerate(zs):
-        if t > 0:
-            P = P + W
-        S = H @ P @ H.T + Q
-        K = P @ H.T @ np.linalg.inv(S)
-        x = x + K @ (z - h0 - H @ x)
-        P = (np.eye(k) - K @ H) @ P
-        out.append((x[N_ACT:].copy(), P[N_ACT:, N_ACT:].copy()))
-    return out
+    return exact_kalman(J, C, h0, Q, W_TAU, W_F, P_F0, zs)
 
 
 FILTERS = {
