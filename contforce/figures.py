@@ -56,15 +56,17 @@ def figure_uncertainty(kind: str, robot=None, *, num_samples: int = 300, seed: i
     with plt.rc_context(cfp.STYLE):
         fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
         if kind == "actuation":
-            S = jnp.eye(2) * 1e-6
+            n, d = robot.num_actuators, robot.load_dim
+            S = jnp.eye(n) * 1e-6
             p, Sp = pose_from_actuation_uncertainty(robot, tau, S)
-            taus = tau + jax.random.normal(key, (num_samples, 2)) * 1e-3
-            tips = _samples_tips(robot, taus, jnp.zeros((num_samples, 2)))
+            taus = tau + jax.random.normal(key, (num_samples, n)) * 1e-3
+            tips = _samples_tips(robot, taus, jnp.zeros((num_samples, d)))
             title = "Fig. 3: tip uncertainty from actuation, Σ_τ = diag(1, 1) (mN m)² (eq. 12)"
         else:
-            S = jnp.eye(2) * 1e-4
-            p, Sp = pose_from_force_uncertainty(robot, tau, jnp.zeros(2), S)
-            Fs = jax.random.normal(key, (num_samples, 2)) * 1e-2
+            d = robot.load_dim
+            S = jnp.eye(d) * 1e-4
+            p, Sp = pose_from_force_uncertainty(robot, tau, jnp.zeros(d), S)
+            Fs = jax.random.normal(key, (num_samples, d)) * 1e-2
             tips = _samples_tips(robot, jnp.tile(tau, (num_samples, 1)), Fs)
             title = "Fig. 4: tip uncertainty from a tip force, Σ_F = diag(100, 100) mN² (eq. 14)"
         cfp.plot_robot(ax, robot, tau, label="backbone at the mean")
@@ -125,7 +127,7 @@ def paper_run(name: str, robot=None, *, seed: int = 0):
     update = eqx.filter_jit(lambda z, Fp: paper_ekf_update(robot, z, Fp, Q / N, jnp.asarray(PAPER_SIGMA_F)))
     poses = {}
     for t in steps:
-        F_prev = jnp.zeros(2) if t == 0 else jnp.asarray(F_est[t - 1])
+        F_prev = jnp.zeros(robot.load_dim) if t == 0 else jnp.asarray(F_est[t - 1])
         mean, cov = update(zs[t], F_prev)
         poses[t] = (np.asarray(mean), np.asarray(cov))
     return dict(robot=robot, scenario=scenario, N=N, steps=steps, zs=np.asarray(zs), F_est=F_est, F_cov=F_cov,

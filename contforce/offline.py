@@ -110,7 +110,7 @@ def estimate_from_log(robot, filt, z):
     return np.asarray(steps.F_mean), np.asarray(steps.F_cov), np.asarray(steps.ok)
 
 
-def write_estimates(path: Path, t, F_mean, F_cov, ok, names=("Fx", "Fy")) -> None:
+def write_estimates(path: Path, t, F_mean, F_cov, ok, names: tuple[str, ...]) -> None:
     """The estimates as CSV: `row, [t,]` the load components (`names`, the model's
     `load_names`), the covariance's upper triangle row by row (`var_Fx, cov_FxFy,
     var_Fy` for the planar robot), `ok` (SI: N, N²)."""

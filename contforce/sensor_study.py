@@ -52,7 +52,8 @@ def parse_sensor_config(text: str | None, source: str = "config") -> dict:
     if robot.get("model", "planar") != "planar":
         raise ConfigError("robot.model: contforce sensors studies the planar robot (its workspace map is "
                           f"over (τ1, τ2)), got {robot['model']!r}")
-    n = build_model(robot).num_actuators
+    model = build_model(robot)
+    n, d, m = model.num_actuators, model.load_dim, model.measurement_space.dim
     sens = table("sensors", raw.get("sensors", {}))
     reject_unknown("sensors", sens, SENSOR_KEYS)
     cfg = {}
@@ -75,7 +76,7 @@ def parse_sensor_config(text: str | None, source: str = "config") -> dict:
         if key == "mc_trials" and value < 0:
             raise ConfigError(f"{where} must be non-negative, got {value!r}")
         cfg[key] = value
-    lengths = {"tau_mNm": n, "force_mN": 2, "grid_tau1_mNm": 2, "grid_tau2_mNm": 2, "cost_weights": 3 + n}
+    lengths = {"tau_mNm": n, "force_mN": d, "grid_tau1_mNm": 2, "grid_tau2_mNm": 2, "cost_weights": m}
     for key, size in lengths.items():
         if cfg[key] is not None and len(cfg[key]) != size:
             raise ConfigError(f"sensors.{key} must have {size} values, got {len(cfg[key])}")

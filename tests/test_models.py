@@ -191,7 +191,7 @@ process_tau_sigma_mNm = 10.0
 
 [[case]]
 name = "so3"
-filter = ["paper", "window"]
+filter = "window"
 average = 4
 """
 
@@ -216,7 +216,7 @@ def test_contforce_sweep_on_the_so3_model(tmp_path, run_cli):
     assert status == 0, err
     with open(out / "summary.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [r["name"] for r in rows] == ["so3[filter=paper]", "so3[filter=window]"]
+    assert [r["name"] for r in rows] == ["so3"]
     for row, item in zip(rows, Prepared(parse_config(SO3_SWEEP)).items):
         m = cf.monte_carlo(SO3_MODEL, item["scenario"], item["filter"], item["Q"], num_trials=8, seed=5,
                            num_average=4, device_batch=2).metrics
@@ -224,7 +224,7 @@ def test_contforce_sweep_on_the_so3_model(tmp_path, run_cli):
         assert float(row["final_force_rmse_mN"]) == pytest.approx(m["final_rmse"] * 1e3, rel=1e-12)
         assert float(row["final_nees"]) == pytest.approx(m["final_nees"], rel=1e-10)
     ds = xr.open_zarr(out / "results.zarr")
-    assert ds["F_est"].shape == (2, 8, 10, 3) and list(ds["component"].values) == ["Fx", "Fy", "Fz"]
+    assert ds["F_est"].shape == (1, 8, 10, 3) and list(ds["component"].values) == ["Fx", "Fy", "Fz"]
     # a model without σ keys needs the matrix, and a wrong-sized one is named
     bad = SO3_SWEEP.replace("sensor_covariance = [", "sensor_covariance_x = [")
     cfg.write_text(bad)

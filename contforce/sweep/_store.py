@@ -35,7 +35,7 @@ class SweepStore:
     """The results store of one sweep in DIR (see the module docstring)."""
 
     def __init__(self, out: Path, config: SweepConfig, steps: list[int], F_true: list[np.ndarray],
-                 load_names=("Fx", "Fy")):
+                 load_names: tuple[str, ...]):
         self.out = Path(out)
         self.config = config
         self.steps = steps
