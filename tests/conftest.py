@@ -63,10 +63,3 @@ def subprocess_env():
     the run's compilation cache."""
     return dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-
-def pytest_xdist_auto_num_workers(config):
-    """`-n auto`: one worker more than the cores (at most 4, `--maxprocesses`). A worker
-    leaves its core idle while it starts processes, reads the compilation cache or
-    writes files; a third worker on this 2-core machine fills that time (the suite
-    measured 8.8 against 10.0 minutes with two)."""
-    return (os.cpu_count() or 1) + 1
