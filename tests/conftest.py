@@ -62,4 +62,3 @@ def subprocess_env():
     """The environment of the end-to-end subprocesses: this checkout on the path and
     the run's compilation cache."""
     return dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
