@@ -1,7 +1,7 @@
 """The `contforce` command line.
 
     contforce [model] [--tau T1 T2 ...] [--force FX FY] [--moment M]
-    contforce sweep [CONFIG.toml] --out DIR [--trials N] [--seed S]
+    contforce sweep [CONFIG.toml] --out DIR [--trials N] [--seed S] [--part I/N | --merge]
     contforce estimate LOG.csv --out DIR [--filter NAME] [--config CONFIG.toml]
     contforce sensors [CONFIG.toml] --out DIR
     contforce figures --out DIR
@@ -17,6 +17,7 @@ exits with status 2 and one line on stderr naming the offending key or value.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
 import numpy as np
@@ -68,9 +69,21 @@ def _model(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from .sweep import load_config, run_sweep
 
+    from .apps import ConfigError
+
+    part = None
+    if args.part is not None:
+        m = re.fullmatch(r"(\d+)/(\d+)", args.part)
+        if m is None or not 1 <= int(m.group(1)) <= int(m.group(2)):
+            raise ConfigError(f"--part must be I/N with 1 <= I <= N, got {args.part!r}")
+        part = (int(m.group(1)), int(m.group(2)))
+    if part is not None and args.merge:
+        raise ConfigError("--part and --merge exclude each other: --merge only writes the summary")
     config = load_config(args.config, trials=args.trials, seed=args.seed)
-    run_sweep(config, args.out, progress=None if not args.no_progress else False, devices=args.devices)
-    print(f"contforce: results in {args.out}/ (summary.csv, results.zarr, plots/)")
+    rows = run_sweep(config, args.out, progress=None if not args.no_progress else False, devices=args.devices,
+                     part=part, merge=args.merge)
+    if rows:
+        print(f"contforce: results in {args.out}/ (summary.csv, results.zarr, plots/)")
     return 0
 
 
@@ -148,6 +161,11 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--trials", type=int, default=None, help="override [sweep] trials")
     sweep.add_argument("--seed", type=int, default=None, help="override [sweep] seed")
     sweep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sweep.add_argument("--part", default=None, metavar="I/N",
+                       help="compute only part I of N of the chunks (a job array filling one DIR); the "
+                       "last part to finish writes the summary")
+    sweep.add_argument("--merge", action="store_true",
+                       help="compute nothing: write the summary and plots once every chunk is in DIR")
     sweep.add_argument("--devices", type=int, default=None, metavar="N",
                        help="shard trials over the first N JAX devices (default: all); the results "
                        "do not depend on it")

@@ -6,6 +6,7 @@ the same code path without a new interpreter and a new compilation."""
 import csv
 import glob
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -183,24 +184,38 @@ def test_unreadable_config_and_bad_override(tmp_path, run_cli):
     assert status == 2 and "--trials" in err
     status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--devices", 5)
     assert status == 2 and "--devices" in err and err.count("\n") == 1
+    for bad in ("4/3", "0/2", "1-2"):
+        status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--part", bad)
+        assert status == 2 and "--part must be I/N" in err
+    status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--part", "1/2", "--merge")
+    assert status == 2 and "--merge" in err
+    status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--merge")  # nothing there yet
+    assert status == 2 and "holds no results" in err
     assert not (tmp_path / "o").exists()
 
 
-def _kill_after_first_chunk(args, out, env):
-    proc = subprocess.Popen([sys.executable, "-m", "contforce.cli", *map(str, args)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+def _start(args, env):
+    return subprocess.Popen([sys.executable, "-m", "contforce.cli", *map(str, args)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def _kill_after_first_chunk(args, out, env, owned=lambda marker: True):
+    """Start a sweep and SIGKILL it as soon as one of its own chunks (`owned`) is done."""
+    proc = _start(args, env)
     deadline = time.time() + 500
-    while not glob.glob(str(out / ".progress" / "*.done")):
+    while not any(owned(os.path.basename(m)) for m in glob.glob(str(out / ".progress" / "*.done"))):
         assert proc.poll() is None and time.time() < deadline, "the sweep ended before a chunk was written"
         time.sleep(0.005)
     os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    proc.communicate()
 
 
 def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, run_cli, subprocess_env):
-    """A run killed with SIGKILL after its first chunk (a real subprocess on 4 devices,
-    chunks of 20) and resumed on one device, and an uninterrupted run sharded over 4
-    devices (chunks of 32) give byte-identical summaries and identical stored results."""
+    """A job array of three parts run at once (real subprocesses on 4 devices, chunks
+    of 20, one store), one part killed with SIGKILL after its first chunk and rerun on
+    one device, and an uninterrupted run sharded over 4 devices (chunks of 32) give
+    byte-identical summaries and identical stored results; `--merge` refuses, naming
+    the missing chunks, until every part is done."""
     import jax
     import xarray as xr
 
@@ -212,10 +227,23 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, ru
     chunks = 4 * 10  # 4 configurations, 200 trials in chunks of 20
 
     resumed = tmp_path / "resumed"
-    _kill_after_first_chunk(["sweep", cfg20, "--out", resumed], resumed, subprocess_env)
-    done = len(glob.glob(str(resumed / ".progress" / "*.done")))
-    assert 1 <= done < chunks and not (resumed / "summary.csv").exists()
-    status, out, err = run_cli("sweep", cfg20, "--out", resumed, "--devices", 1)
+    part = lambda i: ["sweep", cfg20, "--out", resumed, "--part", f"{i}/3"]  # noqa: E731
+
+    def of_part_2(marker):  # chunk j of the sweep's list (10 per configuration) is part j % 3 + 1
+        c, k = (int(x) for x in re.findall(r"\d+", marker))
+        return (c * 10 + k) % 3 == 1
+
+    others = [_start(part(i), subprocess_env) for i in (1, 3)]
+    _kill_after_first_chunk(part(2), resumed, subprocess_env, owned=of_part_2)
+    for proc in others:
+        _, err = proc.communicate(timeout=500)
+        assert proc.returncode == 0, err.decode()
+    done = glob.glob(str(resumed / ".progress" / "*.done"))
+    assert 1 <= sum(of_part_2(os.path.basename(m)) for m in done) < 13 and len(done) < chunks
+    assert not (resumed / "summary.csv").exists()
+    status, _, err = run_cli("sweep", cfg20, "--out", resumed, "--merge")
+    assert status == 2 and f"{chunks - len(done)} of {chunks} chunks are missing" in err
+    status, out, err = run_cli(*part(2), "--devices", 1)  # the rerun part finishes last: it writes the summary
     assert status == 0, err
     assert "on 1 cpu device(s)" in out
     assert len(glob.glob(str(resumed / ".progress" / "*.done"))) == chunks
@@ -226,6 +254,9 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, ru
     assert "on 4 cpu device(s)" in out
 
     summary = (four / "summary.csv").read_bytes()
+    assert (resumed / "summary.csv").read_bytes() == summary
+    status, _, err = run_cli("sweep", cfg20, "--out", resumed, "--merge")  # nothing missing: the same summary
+    assert status == 0, err
     assert (resumed / "summary.csv").read_bytes() == summary
     a, b = (xr.open_zarr(d / "results.zarr") for d in (resumed, four))
     for name in ("F_est", "F_cov", "ok"):

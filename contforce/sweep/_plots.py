@@ -4,6 +4,7 @@ overview of final RMSE against the Cramér–Rao bound."""
 from __future__ import annotations
 
 import re
+import os
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ def safe_name(name: str) -> str:
 
 
 def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp.png")
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}.png")  # parts may write at once
     fig.savefig(tmp)
     tmp.replace(path)
 

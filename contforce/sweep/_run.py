@@ -24,7 +24,7 @@ import numpy as np
 
 from ..apps import ConfigError, atomic_write, build_filter, sensor_covariance
 from ._config import SweepConfig, build_robot, case_scenario
-from ._store import SweepStore
+from ._store import STORE, SweepStore
 
 #: Trials per block when reducing the stored results to the summary (fixed, so the
 #: summary does not depend on chunk size).
@@ -98,8 +98,18 @@ class Prepared:
 
 
 def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = None,
-              echo=print, devices=None) -> list[dict]:
-    """Run (or resume) the sweep into `out`; returns the summary rows.
+              echo=print, devices=None, part: tuple[int, int] | None = None,
+              merge: bool = False) -> list[dict]:
+    """Run (or resume) the sweep into `out`; returns the summary rows (empty if other
+    parts' chunks are still missing).
+
+    `part=(i, n)` (1 ≤ i ≤ n): compute only the chunks of part i of n (chunk j of the
+    sweep's list, configuration by configuration, belongs to part j mod n + 1), so n
+    independent processes (a job array, no coordinator) fill one store; concurrent
+    parts never write the same chunk or marker. The part that finds every chunk done
+    when it finishes writes the summary and plots. `merge=True` computes nothing: it
+    writes the summary and plots if every chunk is present and raises a `ConfigError`
+    naming the missing ones otherwise.
 
     `devices`: the JAX devices to shard trials over, a sequence of devices or a count
     (the first that many of `jax.devices()`); default all of them. The results do not
@@ -114,6 +124,8 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
     from tqdm.auto import tqdm
 
     out = Path(out)
+    if merge and not (out / STORE).exists():
+        raise ConfigError(f"--merge: {str(out)!r} holds no results of a sweep yet; run its parts (--part I/N) first")
     available = jax.devices()
     if devices is None:
         devices = available
@@ -137,8 +149,12 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
 
     echo(f"contforce sweep: {len(prepared.items)} configuration(s) x {store.num_trials} trials on "
          f"{len(devices)} {devices[0].platform} device(s)")
-    todo = [(c, k) for c in range(len(prepared.items)) for k in range(store.num_chunks)
-            if not store.is_done(c, k)]
+    every = [(c, k) for c in range(len(prepared.items)) for k in range(store.num_chunks)]
+    if merge:
+        _require_all_done(store, prepared, every)
+        return _finish(store, prepared, out, echo)
+    mine = every if part is None else [ch for j, ch in enumerate(every) if j % part[1] == part[0] - 1]
+    todo = [(c, k) for c, k in mine if not store.is_done(c, k)]
     total = store.num_trials * len(prepared.items)
     done = total - sum(np.subtract(*store.chunk_range(k)[::-1]) for _, k in todo)
     bar = tqdm(total=total, initial=done, unit="trial", disable=None if progress is None else not progress,
@@ -160,6 +176,29 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
             F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
             store.write_chunk(c, k, F_est, F_cov, ok)
 
+    missing = [(c, k) for c, k in every if not store.is_done(c, k)]
+    if part is not None and missing:
+        echo(f"contforce sweep: part {part[0]}/{part[1]} done; {len(missing)} chunk(s) of other parts are "
+             "still missing: the last part to finish, or --merge, writes the summary")
+        return []
+    return _finish(store, prepared, out, echo)
+
+
+def _require_all_done(store: SweepStore, prepared: Prepared, every) -> None:
+    missing = [(c, k) for c, k in every if not store.is_done(c, k)]
+    if missing:
+        by_case: dict[int, list[int]] = {}
+        for c, k in missing:
+            by_case.setdefault(c, []).append(k)
+        what = "; ".join(f"{prepared.items[c]['case'].name!r} chunk(s) {', '.join(map(str, ks))}"
+                         for c, ks in by_case.items())
+        raise ConfigError(f"--merge: {len(missing)} of {len(every)} chunks are missing ({what}); "
+                          "run the parts that hold them first")
+
+
+def _finish(store: SweepStore, prepared: Prepared, out: Path, echo) -> list[dict]:
+    """The summary and plots, from the stored results (the same bytes whichever process
+    writes them)."""
     rows = summarize_store(store, prepared)
     write_summary(out / "summary.csv", rows)
     from ._plots import plot_sweep

@@ -81,7 +81,9 @@ class SweepStore:
         import xarray as xr
         import zarr
 
-        partial = self.out / f".{STORE}.partial"
+        # one partial store per process, renamed into place: of several parts that start
+        # at once (a job array), one rename wins and the others open its store
+        partial = self.out / f".{STORE}.partial-{os.getpid()}"
         shutil.rmtree(partial, ignore_errors=True)
         cases = self.config.cases
         C, N, T = len(cases), self.num_trials, max(self.steps)
@@ -131,7 +133,12 @@ class SweepStore:
             arr = group.create_array(name, shape=shape, chunks=chunks, dtype=dtype, fill_value=fill)
             arr.attrs.update({"_ARRAY_DIMENSIONS": list(dims), **attrs})
         zarr.consolidate_metadata(partial, zarr_format=2)
-        os.replace(partial, self.out / STORE)
+        try:
+            os.replace(partial, self.out / STORE)
+        except OSError:  # another part created it first
+            shutil.rmtree(partial, ignore_errors=True)
+            if not self.check_compatible():
+                raise
 
     # -- chunks ----------------------------------------------------------------------------
 
