@@ -31,6 +31,13 @@ from .mechanics import (
     tip_pose_and_jacobians as tip_pose_and_jacobians,
     unloaded_tip_pose as unloaded_tip_pose,
 )
+from . import spatial as spatial
+from .spatial import (
+    SpatialRodSolution as SpatialRodSolution,
+    SpatialSolver as SpatialSolver,
+    SpatialTendonRobot as SpatialTendonRobot,
+    Tendon as Tendon,
+)
 
 from .analysis import (
     Allocation as Allocation,

@@ -167,3 +167,39 @@ def fixed_step_solve(solver: dfx.AbstractSolver, term: dfx.AbstractTerm, y0, arg
     steps = jnp.arange(num_steps, dtype=jnp.result_type(float))
     (y1, _, ok), _ = lax.scan(body, (y0, state0, jnp.array(True)), steps)
     return y1, ok
+
+
+class LoopedRungeKutta(UnrolledRungeKutta):
+    """`UnrolledRungeKutta`'s explicit method with its stages in a `lax.fori_loop`
+    instead of straight-line code: the vector field is traced and compiled once per
+    step instead of once per stage. For a large vector field (the spatial rod: a few
+    hundred operations) this makes the program several times smaller and faster to
+    compile, at the cost of a loop iteration per stage; for a small one (the planar
+    rod) the unrolled form is faster.
+    """
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del made_jump
+        h = t1 - t0
+        f0 = solver_state
+        num = len(self.c) + 1
+        dtype = jnp.result_type(*jtu.tree_leaves(y0))
+        a = np.zeros((num, num))
+        for i, row in enumerate(self.a_lower):
+            a[i + 1, : len(row)] = row
+        a = jnp.asarray(a, dtype=dtype)
+        c = jnp.asarray((0.0, *self.c), dtype=dtype)
+        ks = jtu.tree_map(lambda f: jnp.zeros((num, *jnp.shape(f)), dtype=f.dtype).at[0].set(f), f0)
+
+        def stage(i, ks):
+            y_i = jtu.tree_map(lambda y, k: y + h * jnp.tensordot(a[i], k, axes=1), y0, ks)
+            f_i = terms.vf(t0 + c[i] * h, y_i, args)
+            return jtu.tree_map(lambda k, f: k.at[i].set(f), ks, f_i)
+
+        ks = lax.fori_loop(1, num, stage, ks)
+        b = jnp.asarray(self.b_sol, dtype=dtype)
+        y1 = jtu.tree_map(lambda y, k: y + h * jnp.tensordot(b, k, axes=1), y0, ks)
+        f1 = jtu.tree_map(lambda k: k[-1], ks) if self.fsal else terms.vf(t1, y1, args)
+        k = jtu.tree_map(lambda a_, b_: jnp.stack([a_ * h, b_ * h]), f0, f1)
+        dense_info = dict(y0=y0, y1=y1, k=k)
+        return y1, None, dense_info, f1, dfx.RESULTS.successful

@@ -1,0 +1,16 @@
+"""The spatial tendon-driven continuum robot: a Cosserat rod with general tendon
+routing (Rucker & Webster, IEEE T-RO 2011), behind the model interface."""
+
+from ._rod import SpatialRodSolution as SpatialRodSolution, SpatialSolver as SpatialSolver, hat as hat, vee as vee
+from ._robot import (
+    SpatialTendonRobot as SpatialTendonRobot,
+    default_tendons as default_tendons,
+    two_segment_tendons as two_segment_tendons,
+)
+from ._tendons import (
+    AbstractRouting as AbstractRouting,
+    FunctionRouting as FunctionRouting,
+    HelicalRouting as HelicalRouting,
+    StraightRouting as StraightRouting,
+    Tendon as Tendon,
+)

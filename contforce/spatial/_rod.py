@@ -1,0 +1,691 @@
+r"""The spatial rod: the Cosserat-rod statics of a tendon-driven robot with general
+tendon routing (Rucker & Webster, IEEE T-RO 2011; SPATIAL.md sections 1-3), and its
+shooting solver.
+
+Design (the planar solver's, in 3-D):
+
+- The state along the backbone is $(p, R, n_b, m_b)$: position, orientation (body to
+  world) and the internal force and moment in the body frame; the six unknowns of the
+  shooting method are the base wrench $(n(0), m(0))$ (world = body at the base).
+  Strains come from the constitutive law, $u = K_{bt}^{-1} m_b$ and, for the
+  extensible rod, $v = v^* + K_{se}^{-1} n_b$ (Kirchhoff: $v \equiv e_3$).
+- The tendons' distributed loads make the strain rates solve the linear system of
+  SPATIAL.md section 2 (3×3 for Kirchhoff, 6×6 by its Schur complement otherwise),
+  written out with closed-form 3×3 inverses so that XLA fuses a whole stage.
+- The backbone is cut at every tendon termination, point load and requested sample
+  point; each piece is integrated over a normalised arc length by a fixed-step,
+  stage-unrolled Runge--Kutta method (`fixed_step_solve`, one `lax.scan`), its steps
+  in proportion to its length. At a cut the internal wrench jumps by the tendon's end
+  force, the point load and (by default) the kink forces of the continuing tendons,
+  which make the jump a small implicit equation solved by Newton in-line.
+- The root find is optimistix's Newton on the tip wrench mismatch (world frame),
+  started from the base wrench of the rod's global balance evaluated on its unloaded
+  constant-curvature shape. Its derivative is the implicit function theorem
+  (optimistix's `ImplicitAdjoint`), in forward and reverse mode, never through the
+  iterations; everything integrated at the root is differentiable in both modes.
+"""
+
+from __future__ import annotations
+
+import functools as ft
+import math
+from typing import TYPE_CHECKING, NamedTuple
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+import optimistix as optx
+from jax.custom_derivatives import SymbolicZero
+from jaxtyping import Array, Float, Int
+
+from .._results import RESULTS
+from ..mechanics._integrator import LoopedRungeKutta, fixed_step_solve
+
+if TYPE_CHECKING:
+    from ._robot import SpatialTendonRobot
+
+
+class SpatialSolver(eqx.Module):
+    """Settings of the spatial shooting solver (a strategy object, the robot's `solver`).
+
+    **Arguments:**
+
+    - `ode_solver`: the fixed-step diffrax solver; default Tsit5 with its stages in a
+        loop (`LoopedRungeKutta`: half the compile time of the unrolled stages for this
+        vector field, for about a third more run time; `UnrolledRungeKutta()` is the
+        other choice).
+    - `steps`: the number of steps over the whole backbone; each piece between cuts
+        (terminations, point loads, samples) gets its share by length, at least
+        `min_piece_steps`. The default, 24, keeps the tip within 1e-10 m of a SciPy
+        DOP853 solution at rtol 1e-12 over the default robot's envelope
+        (`tests/test_spatial.py`).
+    - `min_piece_steps`: the fewest steps of a piece.
+    - `root_finder`: optimistix root finder on the base wrench; default
+        `optimistix.Newton(rtol=1e-10, atol=1e-10)` (atol in N and N m).
+    - `max_newton_steps`: the most iterations before `RESULTS.newton_max_steps_reached`.
+    - `kink_iterations`: Newton iterations of the implicit kink-force jump at a
+        termination that other tendons continue past (quadratic; 3 reach round-off).
+    """
+
+    ode_solver: dfx.AbstractSolver = LoopedRungeKutta()
+    steps: int = eqx.field(static=True, default=24)
+    min_piece_steps: int = eqx.field(static=True, default=3)
+    root_finder: optx.AbstractRootFinder = optx.Newton(rtol=1e-10, atol=1e-10)
+    max_newton_steps: int = eqx.field(static=True, default=30)
+    kink_iterations: int = eqx.field(static=True, default=3)
+
+    def __check_init__(self):
+        for name in ("steps", "min_piece_steps", "max_newton_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"SpatialSolver: {name} must be >= 1")
+        if self.kink_iterations < 0:
+            raise ValueError("SpatialSolver: kink_iterations must be >= 0")
+
+
+class SpatialRodSolution(eqx.Module):
+    """The result of a spatial solve (`SpatialTendonRobot.solve`).
+
+    **Fields:**
+
+    - `position` (3,), `rotation` (3, 3): the tip pose (world; `rotation` maps body to
+        world). NaN when the solve failed.
+    - `base_wrench` (6,): the base internal force and moment `[n(0); m(0)]` found by
+        the shooting method (a warm start for a nearby solve, `guess=`).
+    - `residual` (6,): the tip wrench mismatch at the root (N, N m).
+    - `result`: a `contforce.RESULTS`; `num_steps`: Newton iterations.
+    - `s` (K,), `positions` (K, 3), `rotations` (K, 3, 3): the backbone at the
+        requested `sample_at` arc lengths (None unless asked).
+    """
+
+    position: Float[Array, "3"]
+    rotation: Float[Array, "3 3"]
+    base_wrench: Float[Array, "6"]
+    residual: Float[Array, "6"]
+    result: RESULTS
+    num_steps: Int[Array, ""]
+    s: Float[Array, " K"] | None = None
+    positions: Float[Array, "K 3"] | None = None
+    rotations: Float[Array, "K 3 3"] | None = None
+
+    @property
+    def converged(self):
+        """True where the solve succeeded."""
+        return self.result == RESULTS.successful
+
+
+# --------------------------------------------------------------------------------------
+# Small linear algebra, written out (fusable, cheap under vmap)
+# --------------------------------------------------------------------------------------
+
+_E3 = (0.0, 0.0, 1.0)
+
+
+_EPS = np.zeros((3, 3, 3))
+for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+    _EPS[_i, _j, _k], _EPS[_i, _k, _j] = 1.0, -1.0
+
+
+def hat(w):
+    """The skew matrix of a 3-vector, `hat(w) @ x == cross(w, x)` (batched over
+    leading axes): one contraction with the Levi-Civita symbol, so that it costs
+    one fused operation instead of nine element extractions."""
+    return -jnp.einsum("ijk,...k->...ij", jnp.asarray(_EPS, dtype=w.dtype), w)
+
+
+def vee(W):
+    """The 3-vector of the skew part of a 3×3 matrix (inverse of `hat` on skew matrices)."""
+    return -0.5 * jnp.einsum("ijk,...jk->...i", jnp.asarray(_EPS, dtype=W.dtype), W)
+
+
+def _cross(a, b):
+    """`a × b` along the last axis (batched), by the Levi-Civita symbol."""
+    return jnp.einsum("ijk,...j,...k->...i", jnp.asarray(_EPS, dtype=jnp.result_type(a, b)), a, b)
+
+
+def _inv3(M):
+    """The inverse of a 3×3 matrix: the rows' cross products over the determinant."""
+    rows1 = M[jnp.array([1, 2, 0])]
+    rows2 = M[jnp.array([2, 0, 1])]
+    cof = _cross(rows1, rows2)  # row i: M[i+1] × M[i+2]
+    det = M[0] @ cof[0]
+    return cof.T / det
+
+
+# --------------------------------------------------------------------------------------
+# The layout: where the backbone is cut
+# --------------------------------------------------------------------------------------
+
+
+class Cut(NamedTuple):
+    """What happens at the end of a piece (all static)."""
+
+    ending: tuple[int, ...]  # tendons that terminate here
+    continuing: tuple[int, ...]  # tendons active on both sides
+    loads: tuple[int, ...]  # indices of the point forces applied here
+    samples: tuple[int, ...]  # indices of the sample points here
+    tip: bool
+
+
+class Piece(NamedTuple):
+    start: float  # m
+    end: float | None  # m; None: the tip (the robot's possibly traced length)
+    steps: int
+    active: tuple[int, ...]  # tendons along this piece
+    cut: Cut
+
+
+def layout(ends: tuple[float | None, ...], length: float, load_at: tuple[float, ...],
+           sample_at: tuple[float, ...], solver: SpatialSolver) -> tuple[Piece, ...]:
+    """The pieces of the backbone between cuts, from static arc lengths (m): tendon
+    `ends` (None = tip), point-load positions and sample positions. A position within
+    1e-12 L of the tip is the tip."""
+    tol = 1e-12 * length
+
+    def key(s):
+        return None if s is None or abs(s - length) <= tol else s
+
+    ends = tuple(key(s) for s in ends)
+    load_at = tuple(key(s) for s in load_at)
+    sample_at = tuple(key(s) for s in sample_at)
+    interior = sorted({s for s in (*ends, *load_at, *sample_at) if s is not None})
+    pieces = []
+    start = 0.0
+    for s in [*interior, None]:
+        stop = length if s is None else s
+        steps = max(solver.min_piece_steps, math.ceil(solver.steps * (stop - start) / length - 1e-9))
+        active = tuple(i for i, e in enumerate(ends) if e is None or e >= stop - tol)
+        ending = tuple(i for i, e in enumerate(ends) if e == s)
+        continuing = tuple(i for i in active if i not in ending)
+        cut = Cut(
+            ending=ending,
+            continuing=continuing,
+            loads=tuple(j for j, a in enumerate(load_at) if a == s),
+            samples=tuple(j for j, a in enumerate(sample_at) if a == s),
+            tip=s is None,
+        )
+        pieces.append(Piece(start, s, steps, active, cut))
+        start = stop
+    return tuple(pieces)
+
+
+# --------------------------------------------------------------------------------------
+# The rod ODE
+# --------------------------------------------------------------------------------------
+
+
+class RodData(eqx.Module):
+    """What the vector field needs of the robot, precomputed once per solve."""
+
+    K_se: Array
+    K_bt: Array
+    K_se_inv: Array
+    K_bt_inv: Array
+    routings: tuple
+    kirchhoff: bool = eqx.field(static=True)
+
+    def strains(self, n_b, m_b):
+        e3 = jnp.asarray(_E3, dtype=m_b.dtype)
+        u = self.K_bt_inv @ m_b
+        v = e3 if self.kirchhoff else e3 + self.K_se_inv @ n_b
+        return v, u
+
+
+# The vector field is written with elementwise operations and small reductions only
+# (no matrix-product library calls, which XLA cannot fuse on a CPU): a whole
+# Runge--Kutta stage then compiles to a few fused loops, batched over `vmap` lanes.
+
+
+def _mv(M, x):
+    """M x for (..., 3, 3) and (..., 3)."""
+    return jnp.sum(M * x[..., None, :], axis=-1)
+
+
+def _mtv(M, x):
+    """Mᵀ x."""
+    return jnp.sum(M * x[..., :, None], axis=-2)
+
+
+def _mm(A, B):
+    return jnp.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+
+
+def _xcross(a, b):
+    """a × b along the last axis, by slices (fusible)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return jnp.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _xhat(w):
+    z = jnp.zeros_like(w[..., 0])
+    w0, w1, w2 = w[..., 0], w[..., 1], w[..., 2]
+    return jnp.stack([
+        jnp.stack([z, -w2, w1], axis=-1),
+        jnp.stack([w2, z, -w0], axis=-1),
+        jnp.stack([-w1, w0, z], axis=-1),
+    ], axis=-2)
+
+
+def _xinv3(M):
+    """The inverse of a 3×3 matrix: its rows' cross products over the determinant."""
+    cof = jnp.stack([_xcross(M[1], M[2]), _xcross(M[2], M[0]), _xcross(M[0], M[1])])
+    return cof.T / jnp.sum(M[0] * cof[0])
+
+
+def _routing_stack(rod: RodData, active, s):
+    """`(r, r', r'')` of the active tendons at `s`, stacked (k, 3); r', r'' are None
+    when every active tendon is straight (their terms vanish)."""
+    parts = [rod.routings[i](s) for i in active]
+    r = jnp.stack([x[0] for x in parts])
+    if all(rod.routings[i].is_straight for i in active):
+        return r, None, None
+    return r, jnp.stack([x[1] for x in parts]), jnp.stack([x[2] for x in parts])
+
+
+class _TendonLoads(NamedTuple):
+    r"""The active tendons' distributed loads at one arc length, in the rank-one form
+    $A_i = k_i(|\dot p_i|^2 I - \dot p_i \dot p_i^T)$, $k_i = \tau_i/|\dot p_i|^3$
+    (SPATIAL.md section 2): per tendon `r`, `pd` (k, 3), `k`, `n2` (k,); summed `H`,
+    `a`, `b`."""
+
+    r: Array
+    pd: Array
+    k: Array
+    n2: Array
+    H: Array
+    a: Array
+    b: Array
+
+    def A_times(self, x):
+        """A_i x for each tendon (k, 3), x (k, 3) or (3,)."""
+        return self.k[:, None] * (self.n2[:, None] * x - self.pd * jnp.sum(self.pd * x, -1, keepdims=True))
+
+    def G_times(self, x):
+        """G x = Σ −A_i (r_i × x)."""
+        return -jnp.sum(self.A_times(_xcross(self.r, x)), axis=0)
+
+    def GT_times(self, y):
+        """Gᵀ y = Σ r_i × (A_i y)."""
+        return jnp.sum(_xcross(self.r, self.A_times(y)), axis=0)
+
+    def A(self):
+        eye = jnp.eye(3, dtype=self.k.dtype)
+        return jnp.sum(self.k[:, None, None] * (self.n2[:, None, None] * eye
+                                                 - self.pd[:, :, None] * self.pd[:, None, :]), axis=0)
+
+    def G(self):
+        """G = Σ −A_i r̂_i, as a matrix (its columns G e_j)."""
+        eye = jnp.eye(3, dtype=self.k.dtype)
+        return jnp.stack([self.G_times(eye[j]) for j in range(3)], axis=-1)
+
+
+def _tendon_terms(rod: RodData, tensions, active, s, u, v) -> _TendonLoads:
+    """The active tendons' loads at `s` (SPATIAL.md section 2), all at once."""
+    r, dr, ddr = _routing_stack(rod, active, s)
+    tau = jnp.stack([tensions[i] for i in active])
+    pd = _xcross(u, r) + v  # (k, 3)
+    if dr is not None:
+        pd = pd + dr
+    n2 = jnp.sum(pd * pd, axis=-1)
+    k = tau / (n2 * jnp.sqrt(n2))
+    w = _xcross(u, pd)
+    if dr is not None:
+        w = w + _xcross(u, dr) + ddr
+    a_k = k[:, None] * (n2[:, None] * w - pd * jnp.sum(pd * w, -1, keepdims=True))
+    # H_i = -r̂ A_i r̂ = k n2 (|r|² I - r rᵀ) - k c cᵀ with c = r × ṗ.
+    c = _xcross(r, pd)
+    eye = jnp.eye(3, dtype=u.dtype)
+    r2 = jnp.sum(r * r, axis=-1)
+    kn2 = (k * n2)[:, None, None]
+    H = jnp.sum(kn2 * (r2[:, None, None] * eye - r[:, :, None] * r[:, None, :])
+                - k[:, None, None] * c[:, :, None] * c[:, None, :], axis=0)
+    return _TendonLoads(r, pd, k, n2, H, a_k.sum(0), _xcross(r, a_k).sum(0))
+
+
+def _vector_field(sigma, state, args):
+    """d/dσ of `(p, R, n_b, m_b)` on a piece `[s0, s0 + ell]` (σ ∈ [0, 1])."""
+    ell, s0, rod, tensions, f_world, active = args
+    _, R, n_b, m_b = state
+    s = s0 + ell * sigma
+    e3 = jnp.asarray(_E3, dtype=m_b.dtype)
+    u = _mv(rod.K_bt_inv, m_b)
+    v = e3 if rod.kirchhoff else e3 + _mv(rod.K_se_inv, n_b)
+    f_b = _mtv(R, f_world)
+    t = _tendon_terms(rod, tensions, active, s, u, v)
+    if rod.kirchhoff:
+        c = -_xcross(u, m_b) - _xcross(e3, n_b) - t.b
+        du = _mv(_xinv3(rod.K_bt + t.H), c)
+        dn = -_xcross(u, n_b) - t.G_times(du) - t.a - f_b
+    else:
+        G = t.G()
+        d = -_xcross(u, n_b) - f_b - t.a
+        c = -_xcross(u, m_b) - _xcross(v, n_b) - t.b
+        P_inv = _xinv3(rod.K_se + t.A())
+        PiG = _mm(P_inv, G)
+        Pid = _mv(P_inv, d)
+        du = _mv(_xinv3(rod.K_bt + t.H - _mm(G.T, PiG)), c - _mv(G.T, Pid))
+        dv = Pid - _mv(PiG, du)
+        dn = _mv(rod.K_se, dv)
+    dm = _mv(rod.K_bt, du)
+    return (ell * _mv(R, v), ell * _mm(R, _xhat(u)), ell * dn, ell * dm)
+
+
+_TERM = dfx.ODETerm(_vector_field)
+
+
+@eqx.filter_jit
+def _integrate_piece(ode_solver, steps, state, args):
+    return fixed_step_solve(ode_solver, _TERM, state, args, steps)
+
+
+def _unit(x):
+    return x / jnp.sqrt(x @ x)
+
+
+def _tendon_direction(rod, i, s, u, v):
+    r, dr, _ = rod.routings[i](s)
+    return r, _unit(_cross(u, r) + dr + v)
+
+
+def _jump(state, s, rod, tensions, cut: Cut, point_world, moment_world, kink: bool, iterations: int):
+    """The state just past a cut: the wrench minus the terminating tendons' end forces,
+    the point loads and (with `kink`) the continuing tendons' kink forces."""
+    p, R, n_b, m_b = state
+    v, u = rod.strains(n_b, m_b)
+    dn = jnp.zeros_like(n_b)
+    dm = jnp.zeros_like(m_b)
+    for k in cut.ending:
+        r, t = _tendon_direction(rod, k, s, u, v)
+        P = -tensions[k] * t
+        dn, dm = dn + P, dm + _cross(r, P)
+    if point_world is not None:
+        dn = dn + R.T @ point_world
+    if moment_world is not None:
+        dm = dm + R.T @ moment_world
+    w1 = jnp.concatenate([n_b - dn, m_b - dm])
+    if kink and cut.continuing and iterations > 0 and not cut.tip:
+        before = [_tendon_direction(rod, i, s, u, v) for i in cut.continuing]
+
+        def g(w):
+            v_, u_ = rod.strains(w[:3], w[3:])
+            kn = jnp.zeros_like(n_b)
+            km = jnp.zeros_like(m_b)
+            for i, (r, t_minus) in zip(cut.continuing, before):
+                K = tensions[i] * (_tendon_direction(rod, i, s, u_, v_)[1] - t_minus)
+                kn, km = kn + K, km + _cross(r, K)
+            return w - w1 + jnp.concatenate([kn, km])
+
+        w = w1
+        for _ in range(iterations):
+            w = w - jnp.linalg.solve(jax.jacfwd(g)(w), g(w))
+        w1 = w
+    return (p, R, w1[:3], w1[3:])
+
+
+class Loads(NamedTuple):
+    """The loads of one solve (arrays; positions are in the layout)."""
+
+    force: Array  # (3,) tip force, world
+    moment: Array  # (3,) tip moment, world
+    point_forces: tuple[Array, ...]  # (3,) each, world, at the layout's load positions
+    distributed: Array  # (3,) force per unit length, world (gravity included)
+
+
+def _integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loads,
+               pieces: tuple[Piece, ...], solver: SpatialSolver, kink: bool):
+    """Integrate from the base wrench `x0`; returns `(residual, p, R, ok, samples)`."""
+    dtype = x0.dtype
+    state = (jnp.zeros(3, dtype), jnp.eye(3, dtype=dtype), x0[:3], x0[3:])
+    ok = jnp.array(True)
+    samples = {}
+    for piece in pieces:
+        s0 = jnp.asarray(piece.start, dtype)
+        stop = robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
+        args = (stop - s0, s0, rod, tensions, loads.distributed, piece.active)
+        state, piece_ok = _integrate_piece(solver.ode_solver, piece.steps, state, args)
+        ok = ok & piece_ok
+        cut = piece.cut
+        for j in cut.samples:
+            samples[j] = (state[0], state[1])
+        point = None
+        if cut.loads:
+            point = sum(loads.point_forces[j] for j in cut.loads)
+        moment = None
+        if cut.tip:
+            point = loads.force if point is None else point + loads.force
+            moment = loads.moment
+        state = _jump(state, stop, rod, tensions, cut, point, moment, kink, solver.kink_iterations)
+    p, R, n_b, m_b = state
+    residual = jnp.concatenate([R @ n_b, R @ m_b])
+    return residual, p, R, ok, samples
+
+
+# --------------------------------------------------------------------------------------
+# The initial guess: global balance on the unloaded constant-curvature shape
+# --------------------------------------------------------------------------------------
+
+
+def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loads, pieces):
+    r"""The base wrench of the rod's global balance (SPATIAL.md section 3) evaluated on
+    the shape it takes under the tendons alone, approximated as constant curvature on
+    each piece, $u = K_{bt}^{-1}\sum_{\text{active}} \tau_i\, e_3 \times r_i$ (exact for
+    straight tendons; for other routings $r_i$ at the piece's start). Exact for
+    straight tendons without external load, first order in the load otherwise."""
+    dtype = tensions.dtype
+    e3 = jnp.asarray(_E3, dtype=dtype)
+    T = jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.identity(), jnp.zeros(3, dtype))
+    f = loads.distributed
+    n0 = jnp.zeros(3, dtype)
+    m0 = jnp.zeros(3, dtype)
+    zero_strain = (e3, jnp.zeros(3, dtype))
+    for i in range(len(rod.routings)):
+        r, t = _tendon_direction(rod, i, jnp.zeros((), dtype), zero_strain[1], e3)
+        n0 = n0 - tensions[i] * t
+        m0 = m0 - tensions[i] * _cross(r, t)
+    for piece in pieces:
+        s0 = jnp.asarray(piece.start, dtype)
+        stop = robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
+        ell = stop - s0
+        m_b = jnp.zeros(3, dtype)
+        for i in piece.active:
+            r = rod.routings[i](s0)[0]
+            m_b = m_b + tensions[i] * _cross(e3, r)
+        u = rod.K_bt_inv @ m_b
+        twist = jnp.concatenate([e3, u])
+        p_start = T.translation()
+        p_mid = (T @ jaxlie.SE3.exp(twist * ell / 2)).translation()
+        T = T @ jaxlie.SE3.exp(twist * ell)
+        p_end = T.translation()
+        # ∫ f ds and ∫ p × f ds over the piece (Simpson's rule).
+        n0 = n0 + f * ell
+        m0 = m0 + _cross(ell * (p_start + 4 * p_mid + p_end) / 6, f)
+        for j in piece.cut.loads:
+            P = loads.point_forces[j]
+            n0, m0 = n0 + P, m0 + _cross(p_end, P)
+        if piece.cut.tip:
+            n0 = n0 + loads.force
+            m0 = m0 + loads.moment + _cross(p_end, loads.force)
+    return jnp.concatenate([n0, m0])
+
+
+# --------------------------------------------------------------------------------------
+# The solve
+# --------------------------------------------------------------------------------------
+
+
+class _Static(NamedTuple):
+    """The solve's static configuration (the custom JVPs' non-differentiable argument)."""
+
+    pieces: tuple[Piece, ...]
+    solver: SpatialSolver
+    kink: bool
+
+
+def _outputs(x0, params, static: _Static):
+    """Integrate from the base wrench: `((residual, p, R, samples), ok)`."""
+    robot, rod, tensions, loads = params
+    residual, p, R, ok, samples = _integrate(x0, robot, rod, tensions, loads, static.pieces,
+                                             static.solver, static.kink)
+    samples = tuple(samples[j] for j in sorted(samples))
+    return (residual, p, R, samples), ok
+
+
+def _residual_and_slope(x0, params, static):
+    """The residual and its 6×6 Jacobian in the base wrench, from one vmapped
+    forward-mode pass (the primal is computed once, not per tangent)."""
+
+    def residual(x):
+        r = _outputs(x, params, static)[0][0]
+        return r, r
+
+    J, r = jax.jacfwd(residual, has_aux=True)(x0)
+    return r, J
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def _newton_residual(x0, params, static):
+    return _outputs(x0, params, static)[0][0]
+
+
+def _newton_residual_jvp(static, primals, tangents):
+    """Newton linearises the residual in the base wrench once per iteration: this rule
+    makes that one vmapped pass (value and Jacobian), so that the linear map left to
+    Newton is a 6×6 matrix product. Parameter tangents (never from Newton) cost one
+    more forward pass."""
+    x0, params = primals
+    x_dot, params_dot = tangents
+    r, J = _residual_and_slope(x0, params, static)
+    r_dot = J @ _instantiate(x_dot, x0)
+    if not _all_symbolic_zero(params_dot):
+        _, r_p = jax.jvp(lambda p: _outputs(x0, p, static)[0][0], (params,),
+                         (_instantiate(params_dot, params),))
+        r_dot = r_dot + r_p
+    return r, r_dot
+
+
+_newton_residual.defjvp(_newton_residual_jvp, symbolic_zeros=True)
+
+
+def _root(static: _Static, params, guess):
+    """Newton on the base wrench: `(x*, optx result, num_steps)`."""
+    sol = optx.root_find(
+        lambda x, p: _newton_residual(x, p, static),
+        static.solver.root_finder,
+        guess,
+        params,
+        max_steps=static.solver.max_newton_steps,
+        throw=False,
+    )
+    return sol.value, sol.result, sol.stats["num_steps"]
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _solve_at_root(static: _Static, params, guess):
+    """`(x*, (residual, p, R, samples), ok, newton_result, num_steps)`: the root and the
+    rod integrated at it. Differentiated by the implicit function theorem."""
+    x, result, num_steps = _root(static, params, guess)
+    outputs, ok = _outputs(x, params, static)
+    return x, outputs, ok, result, num_steps
+
+
+@_solve_at_root.defjvp
+def _solve_at_root_jvp(static, primals, tangents):
+    r"""The implicit function theorem at the root $x^*$ of $r(x, \theta) = 0$:
+    $\dot x = -r_x^{-1} r_\theta \dot\theta$, and every output $y(x, \theta)$ moves by
+    $y_\theta\dot\theta + y_x \dot x$. The slopes in $x$ come from one vmapped
+    forward pass (shared by all tangent directions), the parameter tangents from one
+    forward pass; the rule is linear in $\dot\theta$ and differentiable again (reverse
+    mode, higher orders), and never differentiates Newton's iterations."""
+    params, guess = primals
+    params_dot, _ = tangents
+    x, result, num_steps = _root(static, params, jax.lax.stop_gradient(guess))
+    x = jax.lax.stop_gradient(x)
+
+    def outputs(x_):
+        out, ok = _outputs(x_, params, static)
+        return out, (out, ok)
+
+    slopes, (out, ok) = jax.jacfwd(outputs, has_aux=True)(x)
+    _, out_p = jax.jvp(lambda p: _outputs(x, p, static)[0], (params,), (_instantiate(params_dot, params),))
+    x_dot = -jnp.linalg.solve(slopes[0], out_p[0])
+    out_dot = jax.tree_util.tree_map(lambda yp, yx: yp + yx @ x_dot, out_p, slopes)
+    primal = (x, out, ok, result, num_steps)
+    tangent = (x_dot, out_dot, *_float0((ok, result, num_steps)))
+    return primal, tangent
+
+
+def _float0(xs):
+    return tuple(jax.tree_util.tree_map(lambda x: np.zeros(jnp.shape(x), dtype=jax.dtypes.float0), x) for x in xs)
+
+
+def _all_symbolic_zero(tree):
+    return all(isinstance(t, SymbolicZero)
+               for t in jax.tree_util.tree_leaves(tree, is_leaf=lambda t: isinstance(t, SymbolicZero)))
+
+
+def _instantiate(tangent, primal):
+    """Replace symbolic-zero tangents with explicit zeros of the primal's shape."""
+    return jax.tree_util.tree_map(
+        lambda t, p: jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t,
+        tangent,
+        primal,
+        is_leaf=lambda t: isinstance(t, SymbolicZero),
+    )
+
+
+def solve(robot: SpatialTendonRobot, tensions, loads: Loads, pieces, *, guess=None,
+          num_samples: int = 0, sample_s=None, throw: bool = False) -> SpatialRodSolution:
+    """Shoot on the base wrench (not jitted here: `SpatialTendonRobot.solve` is)."""
+    static = _Static(pieces, robot.solver, robot.kink_forces)
+    rod = robot.rod_data()
+    bare = robot.without_solver()
+    if guess is None:
+        guess = jax.lax.stop_gradient(initial_guess(bare, rod, tensions, loads, pieces))
+    x0, (residual, p, R, samples), ok, newton, num_steps = _solve_at_root(static, (bare, rod, tensions, loads), guess)
+    result = RESULTS.where(
+        newton == optx.RESULTS.successful,
+        RESULTS.successful,
+        RESULTS.where(
+            newton == optx.RESULTS.nonlinear_max_steps_reached,
+            RESULTS.newton_max_steps_reached,
+            RESULTS.newton_failed,
+        ),
+    )
+    result = RESULTS.where(ok, result, RESULTS.integration_failed)
+    finite = jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(R)) & jnp.all(jnp.isfinite(x0))
+    positions = rotations = None
+    if num_samples:
+        positions = jnp.stack([q for q, _ in samples])
+        rotations = jnp.stack([Rs for _, Rs in samples])
+        finite = finite & jnp.all(jnp.isfinite(positions))
+    result = RESULTS.where(finite, result, RESULTS.nonfinite)
+    failed = result != RESULTS.successful
+    p = jnp.where(failed, jnp.nan, p)
+    R = jnp.where(failed, jnp.nan, R)
+    if positions is not None:
+        positions = jnp.where(failed, jnp.nan, positions)
+        rotations = jnp.where(failed, jnp.nan, rotations)
+    if throw:
+        p = result.error_if(p, failed)
+    return SpatialRodSolution(
+        position=p,
+        rotation=R,
+        base_wrench=x0,
+        residual=residual,
+        result=result,
+        num_steps=num_steps,
+        s=sample_s,
+        positions=positions,
+        rotations=rotations,
+    )
+
+
+def pose_tangent(p, R, dp, dR):
+    """A pose derivative in the tangent `[δp; δφ]` with δR = δφ^ R (SPATIAL.md §4):
+    `dp` (3, k), `dR` (3, 3, k) -> (6, k)."""
+    dphi = jax.vmap(lambda W: vee(W @ R.T), in_axes=2, out_axes=1)(dR)
+    return jnp.concatenate([dp, dphi], axis=0)
+

@@ -1,0 +1,315 @@
+"""The spatial tendon robot (contforce.spatial) against independent answers: closed-form
+arcs, the planar model, a SciPy solution written in tests/spatial_reference.py, global
+force and moment balance, central differences."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy.spatial.transform import Rotation
+
+import contforce as cf
+import spatial_reference as ref
+from contforce.spatial import SpatialSolver, SpatialTendonRobot, Tendon, two_segment_tendons
+
+L = 0.242
+RHO = 0.008
+DEFAULT = SpatialTendonRobot()
+TWO_SEGMENT = SpatialTendonRobot(tendons=two_segment_tendons())
+HELIX_TENDONS = (Tendon.helical(RHO, 0.0, 10.0), Tendon.straight([0.0, RHO]),
+                 Tendon.helical(RHO, math.pi, 10.0), Tendon.straight([0.0, -RHO]))
+GRAVITY = (0.0, -9.81, 0.0)
+HELIX_EXT = SpatialTendonRobot(tendons=HELIX_TENDONS, density=7800.0, gravity=GRAVITY, kirchhoff=False)
+POINT_AT = 0.1
+POINT = np.array([0.02, 0.01, -0.03])
+
+TAU4 = np.array([2.0, 0.7, 0.3, 1.1])
+TAU6 = np.array([1.5, 0.2, 0.4, 0.3, 1.2, 0.1])
+F = np.array([0.06, -0.04, 0.03])
+M = np.array([0.002, -0.001, 0.003])
+
+
+def solve(robot, tau, force, moment, points=False):
+    """Every call of a robot with the same structure, so that each compiles once."""
+    kw = {}
+    if points:
+        kw = dict(point_forces=[(POINT_AT, jnp.asarray(POINT))], sample_at=(POINT_AT,))
+    return robot.solve(jnp.asarray(tau, float), jnp.asarray(force, float), jnp.asarray(moment, float), **kw)
+
+
+def rotation_angle(R1, R2):
+    return np.linalg.norm(Rotation.from_matrix(np.asarray(R1) @ np.asarray(R2).T).as_rotvec())
+
+
+def straight_angles(robot):
+    return [np.asarray(t.routing.offset) for t in robot.tendons]
+
+
+# ---------------------------------------------------------------------------------------
+# Closed forms
+
+
+def arcs(robot, tau):
+    """The unloaded Kirchhoff rod with straight tendons: constant curvature
+    u = K_bt⁻¹ Σ τ_i e3 × r_i on each piece, composed by the SE(3) exponential."""
+    Kbt = np.asarray(robot.K_bt)
+    ends = sorted({L if t.end is None else t.end for t in robot.tendons})
+    T = np.eye(4)
+    start = 0.0
+    for stop in ends:
+        m = np.zeros(3)
+        for t, tk in zip(robot.tendons, tau):
+            if (L if t.end is None else t.end) >= stop - 1e-12:
+                x, y = np.asarray(t.routing.offset)
+                m += tk * np.cross([0, 0, 1.0], [x, y, 0.0])
+        u = np.linalg.solve(Kbt, m)
+        twist = np.zeros((4, 4))
+        twist[:3, :3] = ref.hat(u)
+        twist[:3, 3] = [0, 0, 1.0]
+        T = T @ scipy.linalg.expm(twist * (stop - start))
+        start = stop
+    return T[:3, 3], T[:3, :3]
+
+
+@pytest.mark.parametrize("robot, tensions", [
+    (DEFAULT, [[1.0, 0.0, 0.0, 0.0], [0.0, 2.5, 0.0, 0.7], [3.0, 3.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]),
+    (TWO_SEGMENT, [TAU6, [3.0, 0.0, 0.0, 0.0, 0.0, 3.0]]),
+])
+def test_unloaded_rod_is_constant_curvature_arcs(robot, tensions):
+    for tau in tensions:
+        sol = solve(robot, tau, np.zeros(3), np.zeros(3))
+        p, R = arcs(robot, np.asarray(tau))
+        assert sol.converged
+        np.testing.assert_allclose(sol.position, p, rtol=0, atol=1e-9)
+        assert rotation_angle(sol.rotation, R) < 1e-9
+
+
+def test_planar_reduction():
+    """Tendons at angle 0 in the x–z plane and an in-plane load: the planar robot with
+    τ_planar = ρ τ, planar (x, y, θ) = spatial (z, x, rotation about +y)."""
+    spatial = SpatialTendonRobot(tendons=[Tendon.straight([RHO, 0.0], end=L / 2), Tendon.straight([RHO, 0.0])])
+    planar = cf.PlanarTendonRobot()
+    for tau, (fx, fz) in [([1.0, 0.5], (0.0, 0.0)), ([0.3, 2.0], (0.04, -0.02)), ([2.5, 0.0], (-0.05, 0.03))]:
+        sol = solve(spatial, tau, [fx, 0.0, fz], np.zeros(3))
+        x, y, theta = np.asarray(planar.tip_pose(RHO * np.asarray(tau), jnp.array([fz, fx])))
+        np.testing.assert_allclose([sol.position[2], sol.position[0], sol.position[1]], [x, y, 0.0], atol=1e-9)
+        assert rotation_angle(sol.rotation, Rotation.from_rotvec([0, theta, 0]).as_matrix()) < 1e-9
+
+
+# ---------------------------------------------------------------------------------------
+# SciPy
+
+
+def reference_rod(robot):
+    tendons = []
+    for t in robot.tendons:
+        rt = t.routing
+        if isinstance(rt, cf.spatial.HelicalRouting):
+            fn = ref.helical(float(rt.offset), float(rt.phase), float(rt.rate))
+        else:
+            fn = ref.straight(*np.asarray(rt.offset))
+        tendons.append((fn, t.end))
+    return ref.RefRod(L, np.asarray(robot.K_se), np.asarray(robot.K_bt), tendons, kirchhoff=robot.kirchhoff,
+                      f=np.asarray(robot.weight_per_length), kink=robot.kink_forces)
+
+
+@pytest.mark.parametrize("name, robot, tau, points", [
+    ("straight", DEFAULT, TAU4, False),
+    ("helical, point force, gravity, extensible", HELIX_EXT, TAU4, True),
+    ("two segments", TWO_SEGMENT, TAU6, False),
+])
+def test_matches_scipy(name, robot, tau, points):
+    sol = solve(robot, tau, F, M, points)
+    assert sol.converged
+    rod = reference_rod(robot)
+    # The reference's own root find, started 2 % away from contforce's base wrench.
+    p, R, x = rod.solve(tau, F, M, [(POINT_AT, POINT)] if points else (), guess=1.02 * np.asarray(sol.base_wrench))
+    np.testing.assert_allclose(sol.position, p, rtol=0, atol=1e-8)
+    assert rotation_angle(sol.rotation, R) < 1e-8
+    np.testing.assert_allclose(sol.base_wrench, x, rtol=0, atol=1e-8)
+
+
+# ---------------------------------------------------------------------------------------
+# Global balance
+
+
+def balance_error(robot, sol, tau, force, moment, point=None):
+    """n(0) and m(0) against F + ΣP − Σ τ_i t_i(0) and M + p(L) × F + Σ p_j × P_j −
+    Σ τ_i r_i(0) × t_i(0) (no distributed load)."""
+    x = np.asarray(sol.base_wrench)
+    u = np.linalg.solve(np.asarray(robot.K_bt), x[3:])
+    v = np.array([0, 0, 1.0]) if robot.kirchhoff else np.array([0, 0, 1.0]) + np.linalg.solve(np.asarray(robot.K_se), x[:3])
+    n = np.array(force, float)
+    m = np.array(moment, float) + np.cross(np.asarray(sol.position), force)
+    if point is not None:
+        n += point
+        m += np.cross(np.asarray(sol.positions[0]), point)
+    for t, tk in zip(robot.tendons, tau):
+        r, dr, _ = (np.asarray(a) for a in t.routing(jnp.zeros(())))
+        pd = np.cross(u, r) + dr + v
+        tt = pd / np.linalg.norm(pd)
+        n -= tk * tt
+        m -= tk * np.cross(r, tt)
+    return np.abs(x[:3] - n).max(), np.abs(x[3:] - m).max()
+
+
+def test_global_balance_closes():
+    # HELIX_EXT's structure (one compiled program) without its weight.
+    helix = SpatialTendonRobot(tendons=HELIX_TENDONS, gravity=GRAVITY, kirchhoff=False)
+    cases = [(DEFAULT, TAU4, None), (helix, TAU4, POINT), (TWO_SEGMENT, TAU6, None)]
+    for robot, tau, point in cases:
+        sol = solve(robot, tau, F, M, point is not None)
+        dn, dm = balance_error(robot, sol, tau, F, M, point)
+        assert dn < 1e-9 and dm < 1e-9, (robot.tendons, dn, dm)
+
+
+def test_balance_needs_the_kink_forces():
+    """Without the continuing tendons' kink forces (the 2011 model) a two-segment robot
+    under a twisting load does not balance: the option changes the answer."""
+    robot = SpatialTendonRobot(tendons=two_segment_tendons(), kink_forces=False)
+    sol = solve(robot, TAU6, F, M)
+    dn, dm = balance_error(robot, sol, TAU6, F, M)
+    assert max(dn, dm) > 1e-7
+    with_kinks = solve(TWO_SEGMENT, TAU6, F, M)
+    assert np.abs(np.asarray(sol.position - with_kinks.position)).max() > 1e-8
+
+
+# ---------------------------------------------------------------------------------------
+# Derivatives
+
+
+def pose_difference(sol_plus, sol_minus, R0, h):
+    dp = (np.asarray(sol_plus.position) - np.asarray(sol_minus.position)) / (2 * h)
+    dphi = np.asarray(cf.spatial.vee((np.asarray(sol_plus.rotation) - np.asarray(sol_minus.rotation)) @ R0.T)) / (2 * h)
+    return np.concatenate([dp, dphi])
+
+
+def test_jacobians_match_central_differences():
+    J, C = DEFAULT.jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.asarray(M), load="wrench")
+    assert J.shape == (6, 4) and C.shape == (6, 6)
+    R0 = np.asarray(solve(DEFAULT, TAU4, F, M).rotation)
+    wrench = np.concatenate([F, M])
+    for k in range(4):
+        e = np.zeros(4); e[k] = h = 1e-4
+        fd = pose_difference(solve(DEFAULT, TAU4 + e, F, M), solve(DEFAULT, TAU4 - e, F, M), R0, h)
+        np.testing.assert_allclose(J[:, k], fd, rtol=1e-6, atol=1e-9)
+    for k in range(6):
+        e = np.zeros(6); e[k] = h = 1e-5 if k < 3 else 1e-6
+        wp, wm = wrench + e, wrench - e
+        fd = pose_difference(solve(DEFAULT, TAU4, wp[:3], wp[3:]), solve(DEFAULT, TAU4, wm[:3], wm[3:]), R0, h)
+        np.testing.assert_allclose(C[:, k], fd, rtol=1e-6, atol=1e-7)
+    # Maxwell–Betti: with no tip moment every load (constant tensions, the tip force)
+    # is conservative, so ∂p/∂F is symmetric; a world-fixed moment in 3-D is not.
+    _, C0 = DEFAULT.jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.zeros(3), load="wrench")
+    Cpf = np.asarray(C0[:3, :3])
+    np.testing.assert_allclose(Cpf, Cpf.T, rtol=0, atol=1e-9 * np.abs(Cpf).max())
+    assert np.abs(np.asarray(C[:3, :3] - C[:3, :3].T)).max() > 1e-3 * np.abs(Cpf).max()
+
+
+def test_model_interface():
+    """As a `cf.AbstractForceModel`: the tip pose on R³ × SO(3), `linearize` equal to
+    `jacobians`, and the default `jax.jacfwd` linearisation through the quaternion."""
+    tau, f = jnp.asarray(TAU4), jnp.asarray(F)
+    assert (DEFAULT.num_actuators, DEFAULT.load_dim, DEFAULT.output_space.size, DEFAULT.output_space.dim) == (4, 3, 7, 6)
+    lin = DEFAULT.linearize(tau, f)
+    sol = solve(DEFAULT, TAU4, F, np.zeros(3))
+    np.testing.assert_allclose(lin.value[:3], sol.position, rtol=0, atol=1e-15)
+    q = np.asarray(lin.value[3:])
+    np.testing.assert_allclose(Rotation.from_quat(np.r_[q[1:], q[0]]).as_matrix(), sol.rotation, atol=1e-12)
+    J, C = DEFAULT.jacobians(tau, f, jnp.zeros(3))
+    np.testing.assert_allclose(lin.J, J, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(lin.C, C, rtol=1e-12, atol=1e-14)
+    # The residual of a nearby prediction is C δF to first order.
+    dF = jnp.array([1e-5, -2e-5, 1e-5])
+    r = DEFAULT.output_space.residual(DEFAULT.predict(tau, f + dF).value, lin.value)
+    np.testing.assert_allclose(r, C @ dF, rtol=1e-3, atol=1e-12)
+
+
+def test_grad_equals_jacfwd_and_parameter_derivatives():
+    """Reverse mode through the shooting solver (the implicit function theorem
+    transposed) equals the forward-mode J and C, and differentiates the robot's
+    parameters (checked on the length by central differences)."""
+    w = jnp.array([0.3, -1.0, 0.5])
+
+    def objective(length, tau, force):
+        robot = SpatialTendonRobot(length=length)
+        return w @ robot.solve(tau, force, jnp.asarray(M)).position
+
+    g_len, g_tau, g_F = jax.grad(objective, argnums=(0, 1, 2))(jnp.asarray(L), jnp.asarray(TAU4), jnp.asarray(F))
+    J, C = DEFAULT.jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.asarray(M), load="wrench")
+    np.testing.assert_allclose(g_tau, w @ J[:3], rtol=1e-9)
+    np.testing.assert_allclose(g_F, w @ C[:3, :3], rtol=1e-9)
+    h = 1e-6
+    plus = float(w @ solve(SpatialTendonRobot(length=L + h), TAU4, F, M).position)
+    minus = float(w @ solve(SpatialTendonRobot(length=L - h), TAU4, F, M).position)
+    np.testing.assert_allclose(g_len, (plus - minus) / (2 * h), rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------
+# The envelope and failures
+
+
+def test_envelope_converges():
+    """Random points of SPATIAL.md's envelope (tensions 0–3 N, |F| ≤ 0.1 N, |M| ≤ 5 mN m)
+    and its corners; the full 10,000-point sweep is benchmarks/spatial_envelope.py."""
+    rng = np.random.default_rng(0)
+    n = 256
+    tau = rng.uniform(0, 3, (n, 4))
+    d = rng.normal(size=(n, 3)); F_ = 0.1 * d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(0, 1, (n, 1)) ** (1 / 3)
+    d = rng.normal(size=(n, 3)); M_ = 5e-3 * d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(0, 1, (n, 1)) ** (1 / 3)
+    # Corners: full tension on one side, the largest load against or across the bend.
+    corners = [([3, 0, 0, 0], [-0.1, 0, 0]), ([3, 3, 0, 0], [0, -0.1, 0]), ([3, 0, 0, 0], [0, 0, -0.1]),
+               ([3, 0, 0, 0], [0, 0.1, 0]), ([0, 0, 3, 3], [0.0707, 0.0707, 0])]
+    tau = np.concatenate([tau, [c[0] for c in corners]])
+    F_ = np.concatenate([F_, [c[1] for c in corners]])
+    M_ = np.concatenate([M_, np.zeros((len(corners), 3))])
+    sol = jax.vmap(lambda t, f, m: DEFAULT.solve(t, f, m))(jnp.asarray(tau), jnp.asarray(F_), jnp.asarray(M_))
+    assert bool(jnp.all(sol.result == cf.RESULTS.successful)), int(jnp.sum(sol.result != cf.RESULTS.successful))
+    assert bool(jnp.all(jnp.isfinite(sol.position)))
+    assert int(jnp.max(sol.num_steps)) <= 8
+
+
+def test_a_solve_that_cannot_converge_reports_it():
+    robot = SpatialTendonRobot(solver=SpatialSolver(max_newton_steps=1))
+    sol = solve(robot, [3.0, 0, 0, 0], [0, 0.1, 0], np.zeros(3))
+    assert sol.result == cf.RESULTS.newton_max_steps_reached
+    assert bool(jnp.all(jnp.isnan(sol.position)))
+    with pytest.raises(Exception, match="max_newton_steps|Newton"):
+        robot.tip_pose(jnp.array([3.0, 0, 0, 0]), jnp.array([0, 0.1, 0]), jnp.zeros(3))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(length=-0.1), "length"),
+    (dict(radius=0.0), "radius"),
+    (dict(outer_radius=1e-3, inner_radius=2e-3), "inner_radius"),
+    (dict(poisson_ratio=0.7), "poisson_ratio"),
+    (dict(youngs_modulus=float("nan")), "youngs_modulus"),
+    (dict(K_bt=[1.0, -1.0, 1.0]), "K_bt"),
+    (dict(tendons=[]), "tendons"),
+    (dict(tendons=[Tendon.straight([RHO, 0.0], end=0.5)]), r"tendons\[0\]\.end"),
+    (dict(load="torque"), "load"),
+    (dict(load="point"), "load_at"),
+    (dict(gravity=[0.0, -9.81]), "gravity"),
+    (dict(density=-1.0), "density"),
+])
+def test_bad_parameters_raise_naming_the_field(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SpatialTendonRobot(**kwargs)
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError, match="tensions"):
+        DEFAULT.solve(jnp.ones(3), jnp.zeros(3))
+    with pytest.raises(ValueError, match="non-negative"):
+        DEFAULT.solve(jnp.array([1.0, -0.1, 0, 0]), jnp.zeros(3))
+    with pytest.raises(ValueError, match="force"):
+        DEFAULT.solve(jnp.ones(4), jnp.zeros(2))
+    with pytest.raises(ValueError, match="sample_at"):
+        DEFAULT.solve(jnp.ones(4), jnp.zeros(3), sample_at=(0.3,))
+    with pytest.raises(ValueError, match="offset"):
+        Tendon.straight([0.1, 0.2, 0.3])
+    with pytest.raises(ValueError, match="end"):
+        Tendon.straight([RHO, 0.0], end=-1.0)
