@@ -300,6 +300,13 @@ def test_bad_parameters_raise_naming_the_field(kwargs, match):
         SpatialTendonRobot(**kwargs)
 
 
+def test_a_diverging_start_reports_a_non_finite_solve():
+    sol = DEFAULT.solve(jnp.asarray(TAU4), jnp.asarray(F), jnp.asarray(M), guess=jnp.full(6, 1e3))
+    assert sol.result == cf.RESULTS.nonfinite and bool(jnp.all(jnp.isnan(sol.position)))
+    ok = DEFAULT.solve(jnp.asarray(TAU4), jnp.asarray(F), jnp.asarray(M), guess=sol.base_wrench * jnp.nan)
+    assert ok.converged  # a NaN guess is "no guess"
+
+
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="tensions"):
         DEFAULT.solve(jnp.ones(3), jnp.zeros(3))

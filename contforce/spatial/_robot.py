@@ -312,6 +312,8 @@ class SpatialTendonRobot(AbstractForceModel):
         tensions, force, moment = _check_loads(self, tensions, force, moment)
         loads = [(self._check_position("point_forces arc length", s), P) for s, P in point_forces]
         samples = tuple(self._check_position("sample_at", s) for s in (sample_at or ()))
+        # No guess travels as NaNs (one compiled program for both).
+        guess = jnp.full(6, jnp.nan) if guess is None else guess
         return _solve(self, tensions, force, moment, tuple(loads), guess, samples, throw)
 
     def tip_pose(self, tensions, force=None, moment=None, *, throw: bool = True, **kwargs):
@@ -448,10 +450,9 @@ def _solve(robot, tensions, force, moment, point_forces, guess, sample_at, throw
     pieces = _rod.layout(tuple(t.end for t in robot.tendons), robot.length_hint,
                          tuple(s for s, _ in point_forces), sample_at, robot.solver)
     loads = Loads(force, moment, tuple(points), robot.weight_per_length.astype(dtype))
-    if guess is not None:
-        guess = jnp.asarray(guess, dtype=dtype)
-        if guess.shape != (6,):
-            raise ValueError(f"guess must be a base wrench of shape (6,), got shape {guess.shape}")
+    guess = jnp.asarray(guess, dtype=dtype)
+    if guess.shape != (6,):
+        raise ValueError(f"guess must be a base wrench of shape (6,), got shape {guess.shape}")
     s = jnp.asarray(sample_at, dtype=dtype) if sample_at else None
     return _rod.solve(robot, tensions, loads, pieces, guess=guess, num_samples=len(sample_at),
                       sample_s=s, throw=throw)

@@ -642,8 +642,9 @@ def solve(robot: SpatialTendonRobot, tensions, loads: Loads, pieces, *, guess=No
     static = _Static(pieces, robot.solver, robot.kink_forces)
     rod = robot.rod_data()
     bare = robot.without_solver()
-    if guess is None:
-        guess = jax.lax.stop_gradient(initial_guess(bare, rod, tensions, loads, pieces))
+    default = initial_guess(bare, rod, tensions, loads, pieces)
+    guess = default if guess is None else jnp.where(jnp.isnan(guess), default, guess)
+    guess = jax.lax.stop_gradient(guess)
     x0, (residual, p, R, samples), ok, newton, num_steps = _solve_at_root(static, (bare, rod, tensions, loads), guess)
     result = RESULTS.where(
         newton == optx.RESULTS.successful,
