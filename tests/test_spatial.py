@@ -15,6 +15,8 @@ import contforce as cf
 import spatial_reference as ref
 from contforce.spatial import SpatialSolver, SpatialTendonRobot, Tendon, two_segment_tendons
 
+pytestmark = pytest.mark.xdist_group("spatial")  # one worker: the tests share compilations
+
 L = 0.242
 RHO = 0.008
 DEFAULT = SpatialTendonRobot()
@@ -188,7 +190,7 @@ def pose_difference(sol_plus, sol_minus, R0, h):
 
 
 def test_jacobians_match_central_differences():
-    J, C = DEFAULT.jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.asarray(M), load="wrench")
+    _, _, J, C, _ = DEFAULT.tip_pose_and_jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.asarray(M), load="wrench")
     assert J.shape == (6, 4) and C.shape == (6, 6)
     R0 = np.asarray(solve(DEFAULT, TAU4, F, M).rotation)
     wrench = np.concatenate([F, M])
@@ -203,29 +205,35 @@ def test_jacobians_match_central_differences():
         np.testing.assert_allclose(C[:, k], fd, rtol=1e-6, atol=1e-7)
     # Maxwell–Betti: with no tip moment every load (constant tensions, the tip force)
     # is conservative, so ∂p/∂F is symmetric; a world-fixed moment in 3-D is not.
-    _, C0 = DEFAULT.jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.zeros(3), load="wrench")
+    _, _, _, C0, _ = DEFAULT.tip_pose_and_jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.zeros(3), load="wrench")
     Cpf = np.asarray(C0[:3, :3])
     np.testing.assert_allclose(Cpf, Cpf.T, rtol=0, atol=1e-9 * np.abs(Cpf).max())
     assert np.abs(np.asarray(C[:3, :3] - C[:3, :3].T)).max() > 1e-3 * np.abs(Cpf).max()
 
 
 def test_model_interface():
-    """As a `cf.AbstractForceModel`: the tip pose on R³ × SO(3), `linearize` equal to
-    `jacobians`, and the default `jax.jacfwd` linearisation through the quaternion."""
-    tau, f = jnp.asarray(TAU4), jnp.asarray(F)
+    """As a `cf.AbstractForceModel`: the tip pose on R³ × SO(3) and `linearize` equal to
+    `tip_pose_and_jacobians` (one compiled program: the wrench-estimating robot)."""
+    tau = jnp.asarray(TAU4)
     assert (DEFAULT.num_actuators, DEFAULT.load_dim, DEFAULT.output_space.size, DEFAULT.output_space.dim) == (4, 3, 7, 6)
-    lin = DEFAULT.linearize(tau, f)
-    sol = solve(DEFAULT, TAU4, F, np.zeros(3))
+    model = DEFAULT.estimating("wrench")
+    assert model.load_dim == 6 and model.load_names == ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+    wrench = jnp.asarray(np.concatenate([F, M]))
+    lin = model.linearize(tau, wrench)
+    sol = solve(DEFAULT, TAU4, F, M)
     np.testing.assert_allclose(lin.value[:3], sol.position, rtol=0, atol=1e-15)
     q = np.asarray(lin.value[3:])
     np.testing.assert_allclose(Rotation.from_quat(np.r_[q[1:], q[0]]).as_matrix(), sol.rotation, atol=1e-12)
-    J, C = DEFAULT.jacobians(tau, f, jnp.zeros(3))
+    _, _, J, C, _ = DEFAULT.tip_pose_and_jacobians(tau, jnp.asarray(F), jnp.asarray(M), load="wrench")
     np.testing.assert_allclose(lin.J, J, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(lin.C, C, rtol=1e-12, atol=1e-14)
-    # The residual of a nearby prediction is C δF to first order.
+    # The output space's residual of a nearby prediction is C δF to first order.
     dF = jnp.array([1e-5, -2e-5, 1e-5])
-    r = DEFAULT.output_space.residual(DEFAULT.predict(tau, f + dF).value, lin.value)
-    np.testing.assert_allclose(r, C @ dF, rtol=1e-3, atol=1e-12)
+    pred = DEFAULT.predict(tau, jnp.asarray(F) + dF)  # the tip force model, moment-free
+    base = DEFAULT.predict(tau, jnp.asarray(F))
+    _, _, _, C0, _ = DEFAULT.tip_pose_and_jacobians(tau, jnp.asarray(F), jnp.zeros(3), load="wrench")
+    r = DEFAULT.output_space.residual(pred.value, base.value)
+    np.testing.assert_allclose(r, C0[:, :3] @ dF, rtol=1e-3, atol=1e-12)
 
 
 def test_grad_equals_jacfwd_and_parameter_derivatives():
@@ -239,7 +247,7 @@ def test_grad_equals_jacfwd_and_parameter_derivatives():
         return w @ robot.solve(tau, force, jnp.asarray(M)).position
 
     g_len, g_tau, g_F = jax.grad(objective, argnums=(0, 1, 2))(jnp.asarray(L), jnp.asarray(TAU4), jnp.asarray(F))
-    J, C = DEFAULT.jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.asarray(M), load="wrench")
+    _, _, J, C, _ = DEFAULT.tip_pose_and_jacobians(jnp.asarray(TAU4), jnp.asarray(F), jnp.asarray(M), load="wrench")
     np.testing.assert_allclose(g_tau, w @ J[:3], rtol=1e-9)
     np.testing.assert_allclose(g_F, w @ C[:3, :3], rtol=1e-9)
     h = 1e-6
