@@ -43,6 +43,7 @@ from jaxtyping import Array, Float, Int
 
 from .._results import RESULTS
 from ..mechanics._integrator import LoopedRungeKutta, fixed_step_solve
+from ..mechanics._shooting import _instantiate
 
 if TYPE_CHECKING:
     from ._robot import SpatialTendonRobot
@@ -559,7 +560,8 @@ def _newton_residual_jvp(static, primals, tangents):
     x_dot, params_dot = tangents
     r, J = _residual_and_slope(x0, params, static)
     r_dot = J @ _instantiate(x_dot, x0)
-    if not _all_symbolic_zero(params_dot):
+    if not all(isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(
+            params_dot, is_leaf=lambda t: isinstance(t, SymbolicZero))):
         _, r_p = jax.jvp(lambda p: _outputs(x0, p, static)[0][0], (params,),
                          (_instantiate(params_dot, params),))
         r_dot = r_dot + r_p
@@ -619,21 +621,6 @@ def _solve_at_root_jvp(static, primals, tangents):
 
 def _float0(xs):
     return tuple(jax.tree_util.tree_map(lambda x: np.zeros(jnp.shape(x), dtype=jax.dtypes.float0), x) for x in xs)
-
-
-def _all_symbolic_zero(tree):
-    return all(isinstance(t, SymbolicZero)
-               for t in jax.tree_util.tree_leaves(tree, is_leaf=lambda t: isinstance(t, SymbolicZero)))
-
-
-def _instantiate(tangent, primal):
-    """Replace symbolic-zero tangents with explicit zeros of the primal's shape."""
-    return jax.tree_util.tree_map(
-        lambda t, p: jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t,
-        tangent,
-        primal,
-        is_leaf=lambda t: isinstance(t, SymbolicZero),
-    )
 
 
 def solve(robot: SpatialTendonRobot, tensions, loads: Loads, pieces, *, guess=None,

@@ -18,15 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-
-def _concrete(x) -> np.ndarray | None:
-    """`x` as a NumPy array, or None if it is a tracer (no checks possible)."""
-    if isinstance(x, jax.core.Tracer):
-        return None
-    try:
-        return np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        return None
+from ..mechanics._robot import _concrete
 
 
 def _check_finite(where: str, name: str, value, shape: tuple[int, ...], unit: str, positive=False):
