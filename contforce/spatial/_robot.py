@@ -259,8 +259,8 @@ class SpatialTendonRobot(AbstractForceModel):
         return RodData(
             K_se=self.K_se,
             K_bt=self.K_bt,
-            K_se_inv=_rod._inv3(self.K_se),
-            K_bt_inv=_rod._inv3(self.K_bt),
+            K_se_inv=_rod._xinv3(self.K_se),
+            K_bt_inv=_rod._xinv3(self.K_bt),
             routings=tuple(t.routing for t in self.tendons),
             kirchhoff=self.kirchhoff,
         )

@@ -124,35 +124,16 @@ class SpatialRodSolution(eqx.Module):
 _E3 = (0.0, 0.0, 1.0)
 
 
-_EPS = np.zeros((3, 3, 3))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _EPS[_i, _j, _k], _EPS[_i, _k, _j] = 1.0, -1.0
-
-
 def hat(w):
     """The skew matrix of a 3-vector, `hat(w) @ x == cross(w, x)` (batched over
-    leading axes): one contraction with the Levi-Civita symbol, so that it costs
-    one fused operation instead of nine element extractions."""
-    return -jnp.einsum("ijk,...k->...ij", jnp.asarray(_EPS, dtype=w.dtype), w)
+    leading axes)."""
+    return _xhat(w)
 
 
 def vee(W):
     """The 3-vector of the skew part of a 3×3 matrix (inverse of `hat` on skew matrices)."""
-    return -0.5 * jnp.einsum("ijk,...jk->...i", jnp.asarray(_EPS, dtype=W.dtype), W)
-
-
-def _cross(a, b):
-    """`a × b` along the last axis (batched), by the Levi-Civita symbol."""
-    return jnp.einsum("ijk,...j,...k->...i", jnp.asarray(_EPS, dtype=jnp.result_type(a, b)), a, b)
-
-
-def _inv3(M):
-    """The inverse of a 3×3 matrix: the rows' cross products over the determinant."""
-    rows1 = M[jnp.array([1, 2, 0])]
-    rows2 = M[jnp.array([2, 0, 1])]
-    cof = _cross(rows1, rows2)  # row i: M[i+1] × M[i+2]
-    det = M[0] @ cof[0]
-    return cof.T / det
+    return 0.5 * jnp.stack([W[..., 2, 1] - W[..., 1, 2], W[..., 0, 2] - W[..., 2, 0],
+                            W[..., 1, 0] - W[..., 0, 1]], axis=-1)
 
 
 # --------------------------------------------------------------------------------------
@@ -388,7 +369,7 @@ def _unit(x):
 
 def _tendon_direction(rod, i, s, u, v):
     r, dr, _ = rod.routings[i](s)
-    return r, _unit(_cross(u, r) + dr + v)
+    return r, _unit(_xcross(u, r) + dr + v)
 
 
 def _jump(state, s, rod, tensions, cut: Cut, point_world, moment_world, kink: bool, iterations: int):
@@ -401,7 +382,7 @@ def _jump(state, s, rod, tensions, cut: Cut, point_world, moment_world, kink: bo
     for k in cut.ending:
         r, t = _tendon_direction(rod, k, s, u, v)
         P = -tensions[k] * t
-        dn, dm = dn + P, dm + _cross(r, P)
+        dn, dm = dn + P, dm + _xcross(r, P)
     if point_world is not None:
         dn = dn + R.T @ point_world
     if moment_world is not None:
@@ -416,7 +397,7 @@ def _jump(state, s, rod, tensions, cut: Cut, point_world, moment_world, kink: bo
             km = jnp.zeros_like(m_b)
             for i, (r, t_minus) in zip(cut.continuing, before):
                 K = tensions[i] * (_tendon_direction(rod, i, s, u_, v_)[1] - t_minus)
-                kn, km = kn + K, km + _cross(r, K)
+                kn, km = kn + K, km + _xcross(r, K)
             return w - w1 + jnp.concatenate([kn, km])
 
         w = w1
@@ -485,7 +466,7 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
     for i in range(len(rod.routings)):
         r, t = _tendon_direction(rod, i, jnp.zeros((), dtype), zero_strain[1], e3)
         n0 = n0 - tensions[i] * t
-        m0 = m0 - tensions[i] * _cross(r, t)
+        m0 = m0 - tensions[i] * _xcross(r, t)
     for piece in pieces:
         s0 = jnp.asarray(piece.start, dtype)
         stop = robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
@@ -493,7 +474,7 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
         m_b = jnp.zeros(3, dtype)
         for i in piece.active:
             r = rod.routings[i](s0)[0]
-            m_b = m_b + tensions[i] * _cross(e3, r)
+            m_b = m_b + tensions[i] * _xcross(e3, r)
         u = rod.K_bt_inv @ m_b
         twist = jnp.concatenate([e3, u])
         p_start = T.translation()
@@ -502,13 +483,13 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
         p_end = T.translation()
         # ∫ f ds and ∫ p × f ds over the piece (Simpson's rule).
         n0 = n0 + f * ell
-        m0 = m0 + _cross(ell * (p_start + 4 * p_mid + p_end) / 6, f)
+        m0 = m0 + _xcross(ell * (p_start + 4 * p_mid + p_end) / 6, f)
         for j in piece.cut.loads:
             P = loads.point_forces[j]
-            n0, m0 = n0 + P, m0 + _cross(p_end, P)
+            n0, m0 = n0 + P, m0 + _xcross(p_end, P)
         if piece.cut.tip:
             n0 = n0 + loads.force
-            m0 = m0 + loads.moment + _cross(p_end, loads.force)
+            m0 = m0 + loads.moment + _xcross(p_end, loads.force)
     return jnp.concatenate([n0, m0])
 
 
