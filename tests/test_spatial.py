@@ -328,3 +328,5 @@ def test_bad_inputs_raise():
         Tendon.straight([0.1, 0.2, 0.3])
     with pytest.raises(ValueError, match="end"):
         Tendon.straight([RHO, 0.0], end=-1.0)
+    with pytest.raises(ValueError, match="jacobian_steps"):
+        SpatialSolver(jacobian_steps=0)

@@ -192,13 +192,12 @@ class LoopedRungeKutta(UnrolledRungeKutta):
         ks = jtu.tree_map(lambda f: jnp.zeros((num, *jnp.shape(f)), dtype=f.dtype).at[0].set(f), f0)
 
         def stage(i, ks):
-            y_i = jtu.tree_map(lambda y, k: y + h * jnp.tensordot(a[i], k, axes=1), y0, ks)
+            y_i = jtu.tree_map(lambda y, k: y + h * sum(a[i, j] * k[j] for j in range(num - 1)), y0, ks)
             f_i = terms.vf(t0 + c[i] * h, y_i, args)
             return jtu.tree_map(lambda k, f: k.at[i].set(f), ks, f_i)
 
         ks = lax.fori_loop(1, num, stage, ks)
-        b = jnp.asarray(self.b_sol, dtype=dtype)
-        y1 = jtu.tree_map(lambda y, k: y + h * jnp.tensordot(b, k, axes=1), y0, ks)
+        y1 = jtu.tree_map(lambda y, k: y + h * sum(b_j * k[j] for j, b_j in enumerate(self.b_sol) if b_j), y0, ks)
         f1 = jtu.tree_map(lambda k: k[-1], ks) if self.fsal else terms.vf(t1, y1, args)
         k = jtu.tree_map(lambda a_, b_: jnp.stack([a_ * h, b_ * h]), f0, f1)
         dense_info = dict(y0=y0, y1=y1, k=k)

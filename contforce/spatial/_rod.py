@@ -69,6 +69,18 @@ class SpatialSolver(eqx.Module):
     - `max_newton_steps`: the most iterations before `RESULTS.newton_max_steps_reached`.
     - `kink_iterations`: Newton iterations of the implicit kink-force jump at a
         termination that other tendons continue past (quadratic; 3 reach round-off).
+    - `jacobian_steps`: `None` (the default): Newton's slope is the exact Jacobian of
+        the residual (quadratic convergence). An integer: the Jacobian of a coarser
+        integration with that many steps (each piece its share, at least one). The
+        residual is always integrated with `steps`, so this changes how fast Newton
+        converges, never where, and the derivatives of the solution (J, C,
+        `jax.grad`) stay exact: the implicit function theorem uses the exact Jacobian
+        at the root. With 3, the default robot's 10,000 envelope points still take 4.04
+        Newton iterations on average (5 at most) at a quarter of the cost per
+        iteration, 3-4x faster batched (`benchmarks/spatial_peers.py`). Not the default
+        yet: vmapped over 1000 random envelope points of the two-segment robot it has
+        been seen to stall (the process idle, no result), which is not understood; 100
+        points, and the exact slope, run normally.
     """
 
     ode_solver: dfx.AbstractSolver = LoopedRungeKutta()
@@ -77,11 +89,14 @@ class SpatialSolver(eqx.Module):
     root_finder: optx.AbstractRootFinder = optx.Newton(rtol=1e-10, atol=1e-10)
     max_newton_steps: int = eqx.field(static=True, default=30)
     kink_iterations: int = eqx.field(static=True, default=3)
+    jacobian_steps: int | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         for name in ("steps", "min_piece_steps", "max_newton_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"SpatialSolver: {name} must be >= 1")
+        if self.jacobian_steps is not None and self.jacobian_steps < 1:
+            raise ValueError("SpatialSolver: jacobian_steps must be >= 1 or None")
         if self.kink_iterations < 0:
             raise ValueError("SpatialSolver: kink_iterations must be >= 0")
 
@@ -499,11 +514,21 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
 
 
 class _Static(NamedTuple):
-    """The solve's static configuration (the custom JVPs' non-differentiable argument)."""
+    """The solve's static configuration (the custom JVPs' non-differentiable argument):
+    the pieces, and the coarser pieces of Newton's slope."""
 
     pieces: tuple[Piece, ...]
     solver: SpatialSolver
     kink: bool
+    slope_pieces: tuple[Piece, ...]
+
+    @classmethod
+    def of(cls, pieces, solver: SpatialSolver, kink: bool):
+        slope = pieces
+        if solver.jacobian_steps is not None and solver.jacobian_steps < solver.steps:
+            ratio = solver.jacobian_steps / solver.steps
+            slope = tuple(p._replace(steps=max(1, math.ceil(p.steps * ratio - 1e-9))) for p in pieces)
+        return cls(pieces, solver, kink, slope)
 
 
 def _outputs(x0, params, static: _Static):
@@ -516,14 +541,22 @@ def _outputs(x0, params, static: _Static):
 
 
 def _residual_and_slope(x0, params, static):
-    """The residual and its 6×6 Jacobian in the base wrench, from one vmapped
-    forward-mode pass (the primal is computed once, not per tangent)."""
+    """The residual and Newton's 6×6 slope in the base wrench: the Jacobian of the
+    residual integrated on the coarser `slope_pieces`, from one vmapped forward-mode
+    pass. Its error only slows Newton's convergence (from quadratic to fast linear;
+    the residual itself is exact), and it costs a fraction of the exact one. With
+    `jacobian_steps=None` the slope is exact and the primal is shared with it."""
+    if static.slope_pieces == static.pieces:
 
-    def residual(x):
-        r = _outputs(x, params, static)[0][0]
-        return r, r
+        def residual(x):
+            r = _outputs(x, params, static)[0][0]
+            return r, r
 
-    J, r = jax.jacfwd(residual, has_aux=True)(x0)
+        J, r = jax.jacfwd(residual, has_aux=True)(x0)
+        return r, J
+    r = _outputs(x0, params, static)[0][0]
+    coarse = static._replace(pieces=static.slope_pieces)
+    J = jax.jacfwd(lambda x: _outputs(x, params, coarse)[0][0])(x0)
     return r, J
 
 
@@ -607,7 +640,7 @@ def _float0(xs):
 def solve(robot: SpatialTendonRobot, tensions, loads: Loads, pieces, *, guess=None,
           num_samples: int = 0, sample_s=None, throw: bool = False) -> SpatialRodSolution:
     """Shoot on the base wrench (not jitted here: `SpatialTendonRobot.solve` is)."""
-    static = _Static(pieces, robot.solver, robot.kink_forces)
+    static = _Static.of(pieces, robot.solver, robot.kink_forces)
     rod = robot.rod_data()
     bare = robot.without_solver()
     default = initial_guess(bare, rod, tensions, loads, pieces)
