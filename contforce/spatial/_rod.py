@@ -78,9 +78,9 @@ class SpatialSolver(eqx.Module):
         at the root. With 3, the default robot's 10,000 envelope points still take 4.04
         Newton iterations on average (5 at most) at a quarter of the cost per
         iteration, 3-4x faster batched (`benchmarks/spatial_peers.py`). Not the default
-        yet: vmapped over 1000 random envelope points of the two-segment robot it has
-        been seen to stall (the process idle, no result), which is not understood; 100
-        points, and the exact slope, run normally.
+        yet: vmapped over 1000 random envelope points of the two-segment robot at once
+        it has been seen to stall (the process idle, no result), which is not
+        understood; batches of 250 or 500, and the exact slope, run normally.
     """
 
     ode_solver: dfx.AbstractSolver = LoopedRungeKutta()
