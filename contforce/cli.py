@@ -2,6 +2,7 @@
 
     contforce [model] [--tau T1 T2 ...] [--force FX FY] [--moment M]
     contforce sweep [CONFIG.toml] --out DIR [--trials N] [--seed S] [--part I/N | --merge]
+                    [--distributed [--coordinator HOST:PORT --num-processes N --process-id I]]
     contforce estimate LOG.csv --out DIR [--filter NAME] [--config CONFIG.toml]
     contforce sensors [CONFIG.toml] --out DIR
     contforce figures --out DIR
@@ -79,6 +80,14 @@ def _sweep(args: argparse.Namespace) -> int:
         part = (int(m.group(1)), int(m.group(2)))
     if part is not None and args.merge:
         raise ConfigError("--part and --merge exclude each other: --merge only writes the summary")
+    given = [flag for flag, value in (("--coordinator", args.coordinator), ("--num-processes", args.num_processes),
+                                      ("--process-id", args.process_id)) if value is not None]
+    if given and not args.distributed:
+        raise ConfigError(f"{', '.join(given)} only apply with --distributed")
+    if args.distributed:  # before anything starts JAX's backend (validating the config does)
+        from .sweep import initialize_distributed
+
+        initialize_distributed(args.coordinator, args.num_processes, args.process_id)
     config = load_config(args.config, trials=args.trials, seed=args.seed)
     rows = run_sweep(config, args.out, progress=None if not args.no_progress else False, devices=args.devices,
                      part=part, merge=args.merge)
@@ -169,6 +178,17 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--devices", type=int, default=None, metavar="N",
                        help="shard trials over the first N JAX devices (default: all); the results "
                        "do not depend on it")
+    sweep.add_argument("--distributed", action="store_true",
+                       help="multi-process JAX (one process per host or GPU): start jax.distributed, shard "
+                       "trials over every process's devices; process 0 alone writes DIR")
+    sweep.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                       help="with --distributed: process 0's address (default: $JAX_COORDINATOR_ADDRESS, "
+                       "else detected under SLURM or Open MPI)")
+    sweep.add_argument("--num-processes", type=int, default=None, metavar="N",
+                       help="with --distributed: how many processes (default: $JAX_NUM_PROCESSES, else detected)")
+    sweep.add_argument("--process-id", type=int, default=None, metavar="I",
+                       help="with --distributed: this process's id, 0..N-1 (default: $JAX_PROCESS_ID, else "
+                       "detected)")
 
     est = sub.add_parser(
         "estimate", help="estimate the tip force from a recorded log (CSV)",

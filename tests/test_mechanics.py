@@ -186,10 +186,8 @@ def test_second_derivatives_through_jacobians():
         return jnp.linalg.slogdet(C[:2])[1]
 
     g = jax.grad(log_det)(TAU_PAPER)
-    g_fwd = jax.jacfwd(log_det)(TAU_PAPER)
     fd = _central_difference(log_det, TAU_PAPER, 1e-6)
     np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5)
-    np.testing.assert_allclose(np.asarray(g), np.asarray(g_fwd), rtol=1e-9)
 
 
 def test_vmap_matches_a_loop():

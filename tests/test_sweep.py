@@ -1,6 +1,6 @@
-"""`contforce sweep` and `contforce estimate`, run as a user would. Two end-to-end
-checks start the real console script in a subprocess (the default sweep, and a sweep
-killed with SIGKILL); everything else calls `contforce.cli.main` in-process, which is
+"""`contforce sweep` and `contforce estimate`, run as a user would. Three end-to-end
+checks start the real console script in subprocesses (the default sweep, a job array
+with a part killed with SIGKILL, two `--distributed` processes); everything else calls `contforce.cli.main` in-process, which is
 the same code path without a new interpreter and a new compilation."""
 
 import csv
@@ -191,6 +191,15 @@ def test_unreadable_config_and_bad_override(tmp_path, run_cli):
     assert status == 2 and "--merge" in err
     status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--merge")  # nothing there yet
     assert status == 2 and "holds no results" in err
+    status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--process-id", 1)
+    assert status == 2 and "--process-id only apply with --distributed" in err
+    status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--distributed", "--num-processes", 2,
+                             "--process-id", 2)
+    assert status == 2 and "process id must be in 0..1, got 2" in err
+    # this process has started JAX already: refused with JAX's reason, nothing written
+    status, _, err = run_cli("sweep", "--out", tmp_path / "o", "--distributed", "--coordinator",
+                             "127.0.0.1:1", "--num-processes", 2, "--process-id", 0)
+    assert status == 2 and "could not start multi-process JAX" in err and "before any JAX" in err
     assert not (tmp_path / "o").exists()
 
 
@@ -269,6 +278,42 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, ru
     assert status == 2 and "different config" in err
     assert (ref / "summary.csv").read_bytes() == summary
     assert sorted(p.name for p in (ref / ".progress").iterdir()) == before
+
+
+def test_two_processes_write_what_one_process_writes(tmp_path, run_cli, subprocess_env):
+    """`--distributed` with two real local processes (JAX's gloo CPU collectives, two
+    CPU devices each): process 0 alone writes DIR and prints, and the summary and every
+    stored array are byte-identical to a one-process run on this process's 4 devices."""
+    import socket
+
+    import xarray as xr
+
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(GRID.replace("trials = 8", "trials = 24").replace("chunk_trials = 32", "chunk_trials = 16")
+                   .replace("device_batch = 32", "device_batch = 4").replace("average = [1, 4]", "average = 4")
+                   .replace("position_sigma_mm = [0.5, 2.0]", "position_sigma_mm = 2.0"))
+    with socket.socket() as s:  # a free port for the coordinator
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(subprocess_env, JAX_NUM_CPU_DEVICES="2")
+    procs = [subprocess.Popen(
+        [sys.executable, "-m", "contforce.cli", "sweep", cfg, "--out", tmp_path / "two", "--no-progress",
+         "--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in (0, 1)]
+    status, _, err = run_cli("sweep", cfg, "--out", tmp_path / "one", "--no-progress")  # meanwhile, here
+    assert status == 0, err
+    outs = [proc.communicate(timeout=500) for proc in procs]
+    for proc, (_, err) in zip(procs, outs):
+        assert proc.returncode == 0, err
+    assert "on 4 cpu device(s) in 2 processes" in outs[0][0] and "final RMSE" in outs[0][0]
+    assert "contforce" not in outs[1][0]  # process 1 computes its shards and prints nothing
+
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert (two / "summary.csv").read_bytes() == (one / "summary.csv").read_bytes()
+    assert (two / "config.json").read_bytes() == (one / "config.json").read_bytes()
+    a, b = (xr.open_zarr(d / "results.zarr") for d in (one, two))
+    for name in ("F_est", "F_cov", "ok", "F_true"):
+        np.testing.assert_array_equal(a[name].values, b[name].values)
 
 
 def _write_log(path, rows, header="t,x,y,theta,tau1,tau2"):

@@ -8,4 +8,5 @@ from ._config import (
     load_config as load_config,
     parse_config as parse_config,
 )
+from ._run import initialize_distributed as initialize_distributed
 from ._run import run_sweep as run_sweep

@@ -8,9 +8,16 @@ in any run; the summary is reduced from the stored per-trial results in fixed bl
 of trials, so `summary.csv` is byte-identical across chunk sizes and device counts.
 
 Multi-device. The trial axis of each call is sharded over a 1-D `jax.sharding.Mesh`
-of all devices (`jax.devices()`), so one command uses every GPU of a machine. On
-several hosts, call `jax.distributed.initialize()` first (see the README): the mesh
-then spans every process's devices and each process computes its shard.
+of all devices (`jax.devices()`), so one command uses every GPU of a machine.
+
+Multi-process. After `jax.distributed.initialize()` (`contforce sweep --distributed`,
+see `initialize_distributed`), `jax.devices()` spans every process's devices and the
+same mesh shards each call's trials over all of them: every process computes its own
+shard, and the results are gathered (`process_allgather`) to process 0, the one writer
+of DIR. Process 0 alone checks and opens the store, decides which chunks are still to
+do and broadcasts that list, so the other processes need neither DIR nor a shared
+filesystem; they print nothing and return no rows. The bits are those of a
+one-process run (the calls are the same `device_batch` trials per device).
 """
 
 from __future__ import annotations
@@ -65,9 +72,11 @@ def _compiled_helpers():
 
 
 class Prepared:
-    """What the work needs for each configuration, built (and validated) up front."""
+    """What the work needs for each configuration, built (and validated) up front.
+    `bounds=False` skips each configuration's Cramér–Rao bound (`crlb` is then None):
+    only the process that writes the summary needs it."""
 
-    def __init__(self, config: SweepConfig):
+    def __init__(self, config: SweepConfig, *, bounds: bool = True):
         import jax.numpy as jnp
 
         # the information of each step about the final (static) force; summed below
@@ -88,12 +97,13 @@ class Prepared:
             F = np.asarray(scenario.F)
             changes = np.nonzero(np.any(F[1:] != F[:-1], axis=1))[0]
             static_from = int(changes[-1] + 1) if changes.size else 0
-            info = np.asarray(informations(self.robot, scenario.tau, scenario.F[-1], jnp.asarray(Q / average)))
-            crlb = np.linalg.inv(info[static_from:].sum(axis=0))
+            crlb = None
+            if bounds:
+                info = np.asarray(informations(self.robot, scenario.tau, scenario.F[-1], jnp.asarray(Q / average)))
+                crlb = float(np.sqrt(np.trace(np.linalg.inv(info[static_from:].sum(axis=0)))))
             self.items.append(dict(
                 case=case, scenario=scenario, z_true=z_true, Q=Q, average=average,
-                filter=build_filter(case.params, Q / average, self.robot, case.Sigma_F),
-                crlb=float(np.sqrt(np.trace(crlb))),
+                filter=build_filter(case.params, Q / average, self.robot, case.Sigma_F), crlb=crlb,
             ))
 
 
@@ -124,22 +134,60 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
     from tqdm.auto import tqdm
 
     out = Path(out)
-    if merge and not (out / STORE).exists():
+    processes = jax.process_count()
+    writer = jax.process_index() == 0
+    if not writer:
+        echo, progress = (lambda *a, **k: None), False
+    if merge and processes == 1 and not (out / STORE).exists():  # refuse at once (below: process 0's turn)
         raise ConfigError(f"--merge: {str(out)!r} holds no results of a sweep yet; run its parts (--part I/N) first")
     available = jax.devices()
     if devices is None:
         devices = available
     elif isinstance(devices, int):
+        if processes > 1:
+            raise ConfigError(f"--devices cannot be combined with a multi-process run ({processes} "
+                              "processes): every process's devices take part")
         if not 1 <= devices <= len(available):
             raise ConfigError(f"--devices must be between 1 and {len(available)} (the JAX devices here), "
                               f"got {devices}")
         devices = available[:devices]
     devices = list(devices)
-    prepared = Prepared(config)
+    prepared = Prepared(config, bounds=writer)
     store = SweepStore(out, config, [it["scenario"].num_steps for it in prepared.items],
                        [np.asarray(it["scenario"].F) for it in prepared.items], prepared.robot.load_names)
-    store.check_compatible()  # refuse before any work, touching nothing
-    store.create_or_open()
+    every = [(c, k) for c in range(len(prepared.items)) for k in range(store.num_chunks)]
+    mine = every if part is None else [ch for j, ch in enumerate(every) if j % part[1] == part[0] - 1]
+
+    # Process 0 alone touches DIR: it refuses a different sweep before any work, opens
+    # the store and finds what is left to do; the others learn the outcome by broadcast.
+    refused = None
+    todo_mask = np.zeros(len(mine), dtype=bool)
+    if writer:
+        try:
+            if merge and not (out / STORE).exists():
+                raise ConfigError(f"--merge: {str(out)!r} holds no results of a sweep yet; run its parts "
+                                  "(--part I/N) first")
+            store.check_compatible()
+            if merge:
+                _require_all_done(store, prepared, every)
+            else:
+                store.create_or_open()
+                todo_mask = np.array([not store.is_done(c, k) for c, k in mine], dtype=bool)
+        except ConfigError as error:
+            refused = error
+    if processes > 1:
+        from jax.experimental import multihost_utils
+
+        flags = multihost_utils.broadcast_one_to_all(np.concatenate([[refused is not None], todo_mask]))
+        if flags[0] and refused is None:
+            raise ConfigError(f"process 0 refused the sweep into {str(out)!r} (its error says why); "
+                              f"this is process {jax.process_index()} of {processes}")
+        todo_mask = np.asarray(flags[1:], dtype=bool)
+    if refused is not None:
+        raise refused
+    if merge:
+        return _finish(store, prepared, out, echo)
+    todo = [ch for ch, left in zip(mine, todo_mask) if left]
 
     mesh = Mesh(np.asarray(devices), ("trials",))
     sharding = NamedSharding(mesh, PartitionSpec("trials"))
@@ -147,14 +195,9 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
     seed = config.sweep["seed"]
     from ..simulation import run_trials
 
+    where = f" in {processes} processes" if processes > 1 else ""
     echo(f"contforce sweep: {len(prepared.items)} configuration(s) x {store.num_trials} trials on "
-         f"{len(devices)} {devices[0].platform} device(s)")
-    every = [(c, k) for c in range(len(prepared.items)) for k in range(store.num_chunks)]
-    if merge:
-        _require_all_done(store, prepared, every)
-        return _finish(store, prepared, out, echo)
-    mine = every if part is None else [ch for j, ch in enumerate(every) if j % part[1] == part[0] - 1]
-    todo = [(c, k) for c, k in mine if not store.is_done(c, k)]
+         f"{len(devices)} {devices[0].platform} device(s){where}")
     total = store.num_trials * len(prepared.items)
     done = total - sum(np.subtract(*store.chunk_range(k)[::-1]) for _, k in todo)
     bar = tqdm(total=total, initial=done, unit="trial", disable=None if progress is None else not progress,
@@ -169,12 +212,19 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
                 idx = jax.device_put(np.arange(start, start + per_call), sharding)
                 res = run_trials(item["filter"], prepared.robot, item["z_true"], jnp.asarray(item["Q"]),
                                  jnp.asarray(float(item["average"])), seed, idx)
-                res = jax.device_get((res.F_mean, res.F_cov, res.ok))
+                res = _gather((res.F_mean, res.F_cov, res.ok), processes)
                 take = min(per_call, t1 - start)
                 parts.append([r[:take] for r in res])
                 bar.update(take)
-            F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
-            store.write_chunk(c, k, F_est, F_cov, ok)
+            if writer:
+                F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
+                store.write_chunk(c, k, F_est, F_cov, ok)
+    if processes > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("contforce sweep: every chunk written")
+    if not writer:
+        return []
 
     missing = [(c, k) for c, k in every if not store.is_done(c, k)]
     if part is not None and missing:
@@ -182,6 +232,55 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
              "still missing: the last part to finish, or --merge, writes the summary")
         return []
     return _finish(store, prepared, out, echo)
+
+
+def _gather(arrays, processes: int):
+    """Host copies of the (trial-sharded) results: on one process its devices' shards,
+    on several every process's shards, gathered to all of them."""
+    import jax
+
+    if processes == 1:
+        return jax.device_get(arrays)
+    from jax.experimental import multihost_utils
+
+    return [np.asarray(a) for a in multihost_utils.process_allgather(arrays, tiled=True)]
+
+
+def initialize_distributed(coordinator: str | None = None, num_processes: int | None = None,
+                           process_id: int | None = None) -> None:
+    """Start multi-process JAX for a sweep (`contforce sweep --distributed`), before
+    anything else uses JAX. Each of the three is taken from its argument, else from the
+    environment (`JAX_COORDINATOR_ADDRESS`, `JAX_NUM_PROCESSES`, `JAX_PROCESS_ID`), else
+    left to JAX's cluster detection (SLURM, Open MPI, ...). On the CPU the processes
+    exchange results over gloo (JAX's default CPU collectives). Raises a `ConfigError`
+    naming what is missing or wrong."""
+    import os
+
+    import jax
+
+    def from_env(value, name, kind):
+        if value is not None or name not in os.environ:
+            return value
+        try:
+            return kind(os.environ[name])
+        except ValueError:
+            raise ConfigError(f"--distributed: ${name} must be {kind.__name__}, got {os.environ[name]!r}") from None
+
+    coordinator = from_env(coordinator, "JAX_COORDINATOR_ADDRESS", str)
+    num_processes = from_env(num_processes, "JAX_NUM_PROCESSES", int)
+    process_id = from_env(process_id, "JAX_PROCESS_ID", int)
+    if num_processes is not None and num_processes < 1:
+        raise ConfigError(f"--distributed: the number of processes must be at least 1, got {num_processes}")
+    if process_id is not None and num_processes is not None and not 0 <= process_id < num_processes:
+        raise ConfigError(f"--distributed: the process id must be in 0..{num_processes - 1}, got {process_id}")
+    try:
+        jax.distributed.initialize(coordinator, num_processes, process_id)
+    except (ValueError, RuntimeError) as error:
+        raise ConfigError(
+            "--distributed: could not start multi-process JAX "
+            f"(coordinator {coordinator!r}, {num_processes} processes, process id {process_id}): {error}. "
+            "Give --coordinator HOST:PORT, --num-processes N and --process-id I (or $JAX_COORDINATOR_ADDRESS, "
+            "$JAX_NUM_PROCESSES, $JAX_PROCESS_ID), or run under SLURM or Open MPI") from None
 
 
 def _require_all_done(store: SweepStore, prepared: Prepared, every) -> None:
