@@ -37,6 +37,8 @@ from .spatial import (
     SpatialSolver as SpatialSolver,
     SpatialTendonRobot as SpatialTendonRobot,
     Tendon as Tendon,
+    spatial_test1 as spatial_test1,
+    spatial_test2 as spatial_test2,
 )
 
 from .analysis import (

@@ -54,6 +54,19 @@ class AbstractSpace(eqx.Module):
     def retract(self, h: Float[Array, " size"], v: Float[Array, " dim"]) -> Float[Array, " size"]:
         """$h \\oplus v$: the value reached from `h` by the tangent step `v`."""
 
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        """One label for each stored coordinate (a log's columns); by default the
+        tangent's `names`, for a space stored in as many coordinates as its dimension."""
+        if self.size != self.dim:
+            raise NotImplementedError(f"{type(self).__name__} must name its {self.size} stored coordinates")
+        return self.names
+
+    def coordinate_errors(self, values) -> list[tuple[int, str]]:
+        """Rows of `values` ((T, size), NumPy) that are not points of the space, as
+        `(row, what is wrong)`; none by default (every vector is a point)."""
+        return []
+
     def mean(self, points: Float[Array, "K size"], weights: Float[Array, " K"]) -> Float[Array, " size"]:
         """The weighted mean of `points` (weights summing to one): on a manifold, the
         fixed point of $\\bar h \\leftarrow \\bar h \\oplus \\sum_j w_j (h_j \\ominus \\bar h)$
@@ -154,6 +167,21 @@ class SO3(AbstractSpace):
     def names(self) -> tuple[str, ...]:
         return tuple(f"{self.prefix}_{a}" for a in "xyz")
 
+    #: How far from 1 a stored quaternion's norm may be (a logged quaternion's rounding).
+    norm_tolerance: float = eqx.field(static=True, default=1e-6)
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        return ("qw", "qx", "qy", "qz") if self.prefix == "phi" else tuple(f"{self.prefix}_q{a}" for a in "wxyz")
+
+    def coordinate_errors(self, values):
+        import numpy as np
+
+        norms = np.linalg.norm(np.asarray(values, dtype=float), axis=1)
+        what = f"({', '.join(self.coordinate_names)}) is not a unit quaternion: its norm is"
+        return [(int(i), f"{what} {norms[i]:.9g} (within {self.norm_tolerance:g} of 1 is accepted)")
+                for i in np.nonzero(np.abs(norms - 1) > self.norm_tolerance)[0]]
+
     def residual(self, z, h):
         return (jaxlie.SO3(z) @ jaxlie.SO3(h).inverse()).log()
 
@@ -186,6 +214,17 @@ class ProductSpace(AbstractSpace):
     @property
     def names(self) -> tuple[str, ...]:
         return tuple(n for p in self.parts for n in p.names)
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        return tuple(n for p in self.parts for n in p.coordinate_names)
+
+    def coordinate_errors(self, values):
+        out, start = [], 0
+        for p in self.parts:
+            out.extend(p.coordinate_errors(values[:, start:start + p.size]))
+            start += p.size
+        return sorted(out)
 
     def _split(self, x, sizes):
         out, start = [], 0

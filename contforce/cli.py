@@ -106,7 +106,7 @@ def _estimate(args: argparse.Namespace) -> int:
 
     config = parse_estimate_config(read_text(args.config), source=args.config or "", filter=args.filter)
     robot = build_model(config.robot)
-    t, z, extra = read_log(args.log, log_columns(robot))
+    t, z, extra = read_log(args.log, log_columns(robot), robot.measurement_space)
     if extra:
         print(f"contforce: note: not using column(s) {', '.join(extra)} of {args.log}", file=sys.stderr)
     out = check_out_dir(args.out)

@@ -5,8 +5,9 @@ A log is a CSV file with a header row naming the columns
     t (optional, s), x, y (m), theta (rad), tau1, tau2, ... (N m)
 
 one row per measurement, in time order: the measured tip pose and actuator values
-(one column per tendon); in general the model's measurement components
-(`log_columns(model)`). Every problem is reported with its line number (the
+(one column per tendon); in general the model's measurement coordinates
+(`log_columns(model)`; the spatial robot's: x, y, z (m), qw, qx, qy, qz (a unit
+quaternion), T1…Tn (N)). Every problem is reported with its line number (the
 header is line 1), and nothing is silently dropped: a missing column, a cell that is
 not a number, a NaN or empty cell, or a time that does not increase is an error.
 Columns beyond these are reported and not used.
@@ -32,20 +33,21 @@ class LogError(ValueError):
 
 
 def log_columns(model) -> list[str]:
-    """The columns a log of `model`'s measurements needs (the planar robot: x, y,
-    theta, tau1…taun). A model whose measurement is stored in more coordinates than its
-    tangent (a rotation as a quaternion) has no CSV layout here yet."""
+    """The columns a log of `model`'s measurements needs: its measurement's stored
+    coordinates (the planar robot: x, y, theta, tau1…taun; the spatial robot: x, y, z,
+    qw, qx, qy, qz (a unit quaternion, world <- body), T1…Tn)."""
     space = model.measurement_space
-    if space.size != space.dim:
-        raise ConfigError(f"contforce estimate has no log layout for a measurement stored in {space.size} "
-                          f"coordinates with a {space.dim}-dimensional tangent yet")
-    return list(space.names)
+    try:
+        return list(space.coordinate_names)
+    except NotImplementedError as error:
+        raise ConfigError(f"contforce estimate has no log layout for this model: {error}") from None
 
 
-def read_log(path: str | Path, columns: list[str]):
+def read_log(path: str | Path, columns: list[str], space=None):
     """Read a log with the measurement `columns` (`log_columns(model)`). Returns `(t, z,
     extra)`: times (T,) or None, measurements z (T, m) in that order, SI units, and
-    the names of unused columns."""
+    the names of unused columns. With `space` (the model's `measurement_space`), a
+    row that is not a point of it (a quaternion that is not unit) is an error too."""
     name = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8-sig")
@@ -87,6 +89,12 @@ def read_log(path: str | Path, columns: list[str]):
     if not data:
         raise LogError(f"{name}: no data rows after the header")
     data = np.asarray(data, dtype=float)
+    if space is not None:
+        start = 1 if "t" in header else 0
+        errors = space.coordinate_errors(data[:, start:])
+        if errors:
+            row, what = errors[0]
+            raise LogError(f"{name} line {row + 2}: {what}")
     t = None
     if "t" in header:
         t = data[:, 0]

@@ -156,7 +156,7 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
     mc_grad = [math.nan] * 5
     mc_value = math.nan
     if s["mc_trials"] > 0:
-        scenario = model_entry("planar").scenarios[s["mc_scenario"]]()
+        scenario = model_entry("planar").scenarios[s["mc_scenario"]](robot)
         params = {k: v[1] for k, v in case_keys(config["robot"]).items()}
         params["filter"] = s["mc_filter"]
         fill_filter_defaults(params)

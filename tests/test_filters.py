@@ -115,14 +115,15 @@ def test_adaptive_window_is_batch_least_squares_and_cuts_at_a_jump():
 @pytest.mark.xdist_group("adaptive")
 def test_adaptive_window_reaches_the_bound_in_the_paper_cases():
     """The issue's target: within 2x of the trajectory Cramér–Rao bound at the last
-    step in all four cases (it measures 0.9-1.05x; a 50-step sliding window, 2.2x in
-    test 1, fails this), with a consistent covariance (final NEES near 2). Guards the
-    change-point window: a window that fails to cut at test 1's jump or test 2's ramp
-    is biased (2.2x and more), one that cuts too often or reports the wrong covariance
-    is overconfident (NEES far above 6). 16 trials decide both (the RMSE's sampling
-    error is about 13 %, so 1.6 is over 4 of them above the measured ratios)."""
-    for scenario, N, static_from in [(cf.paper_test1(), 1, 10), (cf.paper_test1(), 10, 10),
-                                     (cf.paper_test2(), 1, 50), (cf.paper_test2(), 100, 50)]:
+    step (it measures 0.9-1.05x in all four cases, README; a 50-step sliding window,
+    2.2x in test 1, fails this), with a consistent covariance (final NEES near 2).
+    Guards the change-point window on one case of each kind: a window that fails to
+    cut at test 1's jump (plain sensor) or test 2's ramp (the 100-average sensor, where
+    the bias shows most against the small bound) is biased (2.2x and more), one that
+    cuts too often or reports the wrong covariance is overconfident (NEES far above 6).
+    16 trials decide both (the RMSE's sampling error is about 13 %, so 1.6 is over 4 of
+    them above the measured ratios)."""
+    for scenario, N, static_from in [(cf.paper_test1(), 1, 10), (cf.paper_test2(), 100, 50)]:
         bound = float(jnp.sqrt(jnp.trace(cf.scenario_force_crlb(ROBOT, scenario, Q / N, static_from))))
         m = cf.monte_carlo(ROBOT, scenario, cf.AdaptiveWindowMAP(Q / N), Q, num_trials=16, seed=3,
                            num_average=N, device_batch=DEVICE_BATCH).metrics

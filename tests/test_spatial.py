@@ -76,6 +76,23 @@ def arcs(robot, tau):
     return T[:3, 3], T[:3, :3]
 
 
+def test_the_spatial_scenarios_are_those_of_spatial_md():
+    """SPATIAL.md section 7, written out here: test 1's tension sweep and force jump;
+    test 2's force growing 2 mN per step along the unloaded tip tangent (the closed-
+    form arc) to 100 mN at t = 49."""
+    s1 = cf.spatial_test1()
+    for t in (0, 33, 99):
+        np.testing.assert_allclose(np.asarray(s1.tau[t]), [1.5 * (1 - t / 99), 0.5, 1.5 * t / 99, 0.5], rtol=1e-15)
+    np.testing.assert_array_equal(np.asarray(s1.F[:10]), 0.0)
+    np.testing.assert_allclose(np.asarray(s1.F[10:]), np.tile([0.03, 0.02, -0.01], (90, 1)), rtol=1e-15)
+    s2 = cf.spatial_test2(DEFAULT)
+    tangent = arcs(DEFAULT, [1.5, 0.5, 0.2, 0.5])[1][:, 2]
+    np.testing.assert_array_equal(np.asarray(s2.tau), np.tile([1.5, 0.5, 0.2, 0.5], (100, 1)))
+    for t, magnitude in ((0, 2e-3), (24, 50e-3), (49, 0.1), (50, 0.1), (99, 0.1)):
+        np.testing.assert_allclose(np.asarray(s2.F[t]), magnitude * tangent, rtol=1e-9, atol=1e-15)
+    assert s1.name == "spatial-test1" and s2.name == "spatial-test2"
+
+
 @pytest.mark.parametrize("robot, tensions", [
     (DEFAULT, [[1.0, 0.0, 0.0, 0.0], [0.0, 2.5, 0.0, 0.7], [3.0, 3.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]),
     (TWO_SEGMENT, [TAU6, [3.0, 0.0, 0.0, 0.0, 0.0, 3.0]]),

@@ -88,6 +88,65 @@ def test_grid_config_expands_into_configurations(tmp_path, run_cli):
         assert float(row["mean_force_rmse_mN"]) == pytest.approx(m["mean_rmse"] * 1e3, rel=1e-12)
 
 
+SPATIAL = """
+[robot]
+model = "spatial"
+length = 0.2
+tendons = [{ kind = "straight", offset = [0.008, 0.0] }, { kind = "helical", offset = 0.006, phase_deg = 90, rate = 5.0 },
+           { kind = "straight", offset = 0.008, angle_deg = 180, end = 0.1 }, { offset = [0.0, -0.008] }]
+
+[[case]]
+name = "s"
+scenario = "spatial-test1"
+filter = ["paper", "recursive"]
+position_sigma_mm = 0.5
+average = 4
+"""
+
+
+def test_a_spatial_config_builds_the_robot_sensor_and_filters(run_cli, tmp_path):
+    """`[robot] model = "spatial"` (SPATIAL.md section 8), in-process without a sweep:
+    the tendon tables become the routings, the sensor keys the tip-pose covariance of
+    SPATIAL.md section 7 (σ: 0.5 mm here, 1°, 0.125 N), the tension random walk
+    (30 mN per step) the filters' W_τ; a planar key or a bad tendon is refused."""
+    import math
+
+    import contforce as cf
+    from contforce.apps import build_filter, sensor_covariance
+    from contforce.sweep import parse_config
+    from contforce.sweep._config import build_robot
+
+    config = parse_config(SPATIAL)
+    robot = build_robot(config)
+    assert isinstance(robot, cf.SpatialTendonRobot) and float(robot.length) == 0.2
+    a, b, c, d = robot.tendons
+    assert np.allclose(np.asarray(a.routing.offset), [0.008, 0.0]) and a.end is None
+    assert [float(x) for x in (b.routing.offset, b.routing.phase, b.routing.rate)] == [0.006, math.pi / 2, 5.0]
+    assert np.allclose(np.asarray(c.routing.offset), [-0.008, 0.0], atol=1e-18) and c.end == 0.1
+    assert np.allclose(np.asarray(d.routing.offset), [0.0, -0.008])
+    paper, recursive = config.cases
+    Q = sensor_covariance(config.robot, paper.params, None, robot)
+    np.testing.assert_allclose(np.diag(Q), [0.5e-3**2] * 3 + [math.radians(1.0) ** 2] * 3 + [0.125**2] * 4,
+                               rtol=1e-15)
+    assert np.count_nonzero(Q - np.diag(np.diag(Q))) == 0
+    fp, fr = build_filter(paper.params, Q / 4, robot), build_filter(recursive.params, Q / 4, robot)
+    assert isinstance(fp, cf.PaperEKF) and np.allclose(np.asarray(fp.Sigma_F), np.eye(3) * 1e-4)
+    assert isinstance(fr, cf.RecursiveEKF)
+    np.testing.assert_allclose(np.asarray(fr.W_tau), np.eye(4) * 0.03**2, rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(fr.Q), Q / 4, rtol=1e-15)
+
+    cfg = tmp_path / "bad.toml"
+    for bad, key in [(SPATIAL.replace("position_sigma_mm", "angle_sigma_deg"), "angle_sigma_deg"),
+                     (SPATIAL.replace('kind = "helical"', 'kind = "spiral"'), "robot.tendons[1].kind"),
+                     (SPATIAL.replace("rate = 5.0", "twist = 5.0"), "twist"),
+                     (SPATIAL.replace("length = 0.2", "length = -0.2"), "length"),
+                     (SPATIAL.replace('"spatial-test1"', '"test1"'), "test1")]:
+        cfg.write_text(bad)
+        status, _, err = run_cli("sweep", cfg, "--out", tmp_path / "o")
+        assert status == 2 and key in err and err.count("\n") == 1, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_default_sweep_runs_the_four_paper_cases(tmp_path, subprocess_env):
     """End to end, in a subprocess: the README's main job on the built-in default."""
     out = tmp_path / "paper"
@@ -384,3 +443,27 @@ def test_bad_logs_are_reported_with_the_line(tmp_path, run_cli, header, rows, me
 def test_estimate_bad_filter_name(tmp_path, run_cli, simulated_log):
     status, _, err = run_cli("estimate", simulated_log[0], "--out", tmp_path / "o", "--filter", "kalman")
     assert status == 2 and "--filter" in err and "kalman" in err
+
+
+SPATIAL_HEADER = "t,x,y,z,qw,qx,qy,qz,T1,T2,T3,T4"
+SPATIAL_ROW = [0.0, 0.05, 0.01, 0.23, 0.98, 0.0, 0.19899748742132398, 0.0, 1.0, 0.5, 0.2, 0.5]
+
+
+@pytest.mark.parametrize("rows, header, message", [
+    ([SPATIAL_ROW, [1.0, *SPATIAL_ROW[1:4], 0.9, *SPATIAL_ROW[5:]]], SPATIAL_HEADER,
+     "line 3: (qw, qx, qy, qz) is not a unit quaternion: its norm is 0.92"),
+    ([SPATIAL_ROW], SPATIAL_HEADER.replace(",qz", ""), "missing column(s) 'qz'"),
+    ([SPATIAL_ROW[:-1]], SPATIAL_HEADER.replace(",T4", ""), "missing column(s) 'T4'"),
+])
+def test_a_spatial_log_is_checked_before_any_work(tmp_path, run_cli, rows, header, message):
+    """`contforce estimate` with `[robot] model = "spatial"`: the log's columns are the
+    tip position, the orientation as a unit quaternion (world <- body) and the
+    tensions; a quaternion off the unit sphere or a missing column exits 2 naming
+    the line and column, before any filter runs."""
+    cfg = tmp_path / "spatial.toml"
+    cfg.write_text('[robot]\nmodel = "spatial"\n')
+    log = tmp_path / "bad.csv"
+    _write_log(log, rows, header)
+    status, _, err = run_cli("estimate", log, "--out", tmp_path / "o", "--config", cfg)
+    assert status == 2 and message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "o").exists()

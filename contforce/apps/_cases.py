@@ -8,7 +8,7 @@ import dataclasses
 from typing import Any
 
 from ._config import ConfigError, check_type
-from ._registry import FILTER_KEYS, FILTERS, fill_filter_defaults, model_entry, sensor_keys
+from ._registry import FILTER_KEYS, FILTERS, fill_filter_defaults, model_entry, process_keys, sensor_keys
 
 #: Matrix-valued case keys (SI), which override the σ keys when given.
 MATRIX_KEYS = {
@@ -18,7 +18,8 @@ MATRIX_KEYS = {
 }
 POSITIVE = {"average", "window", "iterations", "position_sigma_mm", "angle_sigma_deg",
             "tau_sigma_mNm", "Sigma_F_mN2", "change_threshold", "jump_threshold", "process_tau_sigma_mNm",
-            "prior_force_sigma_mN", "converge_threshold_mN"}
+            "prior_force_sigma_mN", "converge_threshold_mN", "orientation_sigma_deg", "tension_sigma_N",
+            "process_tension_sigma_mN"}
 
 
 def case_keys(robot: dict) -> dict[str, tuple[type, Any, str]]:
@@ -33,7 +34,9 @@ def case_keys(robot: dict) -> dict[str, tuple[type, Any, str]]:
         "filter": (str, "paper", "one of " + ", ".join(FILTERS)),
         "average": (int, 1, "raw measurements averaged per step (the filter is told Q/average)"),
         **sensor_keys(robot),
-        **FILTER_KEYS,
+        "Sigma_F_mN2": FILTER_KEYS["Sigma_F_mN2"],
+        **process_keys(robot),
+        **{k: v for k, v in FILTER_KEYS.items() if k != "Sigma_F_mN2"},
         "converge_threshold_mN": (float, 5.0, "|error| below which a trial counts as converged (mN)"),
     }
 

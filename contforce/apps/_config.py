@@ -38,9 +38,22 @@ def parse_toml(text: str | None, source: str = "config") -> dict:
         raise ConfigError(f"{source}: not valid TOML: {error}") from None
 
 
+class Tables(list):
+    """The config type "a list of tables" (e.g. the spatial robot's `tendons`)."""
+
+
 def check_type(where: str, value, kind: type):
-    """`value` checked (and converted) as a `float` (finite), `int`, `str` or `list`
-    of floats; a `ConfigError` naming `where` otherwise."""
+    """`value` checked (and converted) as a `float` (finite), `int`, `bool`, `str`,
+    `list` of floats or `Tables` (a list of tables); a `ConfigError` naming `where`
+    otherwise."""
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if kind is Tables:
+        if not isinstance(value, list) or not all(isinstance(v, Mapping) for v in value):
+            raise ConfigError(f"{where} must be a list of tables, got {value!r}")
+        return [dict(v) for v in value]
     if kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where} must be a number, got {value!r}")

@@ -40,7 +40,9 @@ class ModelEntry:
     - `sensor_sigmas(values, model) -> σ`: one σ per tangent component of the
       measurement (SI), from the sensor keys' values; None if the model has no σ
       keys (then a case gives `sensor_covariance`).
-    - `scenarios`: built-in scenarios, `{name: () -> cf.Scenario}`.
+    - `process_key`: `(key, SI per unit, default, meaning)` of the case key that sets
+      the filters' actuator random-walk σ per step (in the actuators' own units).
+    - `scenarios`: built-in scenarios, `{name: (model) -> cf.Scenario}`.
     """
 
     name: str
@@ -48,7 +50,9 @@ class ModelEntry:
     keys: Mapping[str, tuple[type, Any, str]] = dataclasses.field(default_factory=dict)
     sensor_keys: Mapping[str, tuple[type, Any, str]] = dataclasses.field(default_factory=dict)
     sensor_sigmas: Callable[[dict, Any], np.ndarray] | None = None
-    scenarios: Mapping[str, Callable[[], Any]] = dataclasses.field(default_factory=dict)
+    process_key: tuple[str, float, float, str] = (
+        "process_tau_sigma_mNm", 1e-3, 0.5, "recursive/iterated/unscented: τ random-walk σ per step (mN m)")
+    scenarios: Mapping[str, Callable[[Any], Any]] = dataclasses.field(default_factory=dict)
 
 
 MODELS: dict[str, ModelEntry] = {}
@@ -100,14 +104,17 @@ def _planar_entry() -> ModelEntry:
             "tau_sigma_mNm": (float, 1.0, "actuator-moment sensor σ per tendon (mN m)"),
         },
         sensor_sigmas=sigmas,
-        scenarios={"test1": paper_test1, "test2": paper_test2},
+        scenarios={"test1": lambda model: paper_test1(), "test2": lambda model: paper_test2()},
     )
 
 
 def model_entry(name: str, where: str = "robot.model") -> ModelEntry:
     """The entry of a model name, or a `ConfigError` naming the known ones."""
-    if not MODELS:
+    if "planar" not in MODELS:
+        from ..spatial._entry import spatial_entry
+
         register_model(_planar_entry())
+        register_model(spatial_entry())
     if name not in MODELS:
         raise ConfigError(f"{where} must be one of {', '.join(sorted(MODELS))}, got {name!r}")
     return MODELS[name]
@@ -144,6 +151,23 @@ def build_model(robot: Mapping, where: str = "robot"):
 def sensor_keys(robot: Mapping) -> dict:
     """The sensor σ case keys of the model a `[robot]` dict names."""
     return dict(model_entry(robot.get("model", "planar")).sensor_keys)
+
+
+def process_keys(robot: Mapping) -> dict:
+    """The actuator random-walk case key of the model a `[robot]` dict names."""
+    key, _, default, meaning = model_entry(robot.get("model", "planar")).process_key
+    return {key: (float, default, meaning)}
+
+
+def _process_sigma(params: Mapping) -> float:
+    """The actuator random-walk σ per step (SI) from a case's keys: its model's
+    `process_key` (the one of the registered keys the case holds)."""
+    model_entry("planar")  # the built-in entries registered
+    for entry in MODELS.values():
+        key, scale = entry.process_key[:2]
+        if key in params:
+            return params[key] * scale
+    raise KeyError("the case has no actuator random-walk key")
 
 
 def sensor_covariance(robot: Mapping, params: Mapping, matrix, model) -> np.ndarray:
@@ -199,7 +223,6 @@ _CLASS_DEFAULTS = {
 #: this filter), meaning.
 FILTER_KEYS: dict[str, tuple[type, Any, str]] = {
     "Sigma_F_mN2": (float, 100.0, "paper filter: input force variance per axis (mN²)"),
-    "process_tau_sigma_mNm": (float, 0.5, "recursive/iterated/unscented: τ random-walk σ per step (mN m)"),
     "process_force_sigma_mN": (float, 2.0, "recursive/iterated/unscented: force random-walk σ per step (mN); may be 0"),
     "jump_window": (int, None, "recursive: candidate force-jump times in its jump test, in steps (default 0: no test)"),
     "jump_threshold": (float, None, "recursive: χ²_d threshold of the jump test (default 16)"),
@@ -239,7 +262,7 @@ def build_filter(params: Mapping, Q_filter: np.ndarray, model, Sigma_F=None):
     if p["filter"] == "adaptive":
         return cls(Q, max_window=p["window"], threshold=p["change_threshold"], P_F0=P_F0,
                    iterations=p["iterations"])
-    W_tau = jnp.eye(n) * (p["process_tau_sigma_mNm"] * MNM) ** 2
+    W_tau = jnp.eye(n) * _process_sigma(p) ** 2
     W_F = jnp.eye(d) * (p["process_force_sigma_mN"] * MN) ** 2
     if p["filter"] == "recursive":
         return cls(Q, W_tau, W_F, P_F0=P_F0, jump_window=p["jump_window"], jump_threshold=p["jump_threshold"])

@@ -171,7 +171,7 @@ def build_scenario(robot: dict, name: str, spec: dict | None, model):
 
     presets = model_entry(robot.get("model", "planar")).scenarios
     if spec is None and name in presets:
-        return presets[name]()
+        return presets[name](model)
     return scenario_from_spec({"name": name, **spec}, num_tendons=model.num_actuators, load_dim=model.load_dim)
 
 

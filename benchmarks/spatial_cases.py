@@ -1,0 +1,98 @@
+"""The filters on the spatial robot (SPATIAL.md, section 7): final force RMSE against
+the trajectory Cramér–Rao bound, NEES, 3σ coverage, failures, batched throughput of
+the Monte Carlo, and the jitted single-step latency. Prints the README's tables.
+
+The tip-pose sensor of SPATIAL.md (1 mm, 1°, 0.125 N per tension), the default
+robot, `spatial-test1` (plain and mean of 10) and `spatial-test2` (plain and mean of
+100). The random-walk filters model the tensions with W_τ = (30 mN)² per step (test 1's
+tensions move 15 mN per step: twice that, the planar rule) and the force with
+W_F = (2 mN)²; the jump-test EKFs with W_F = 0 or (0.3 mN)² and 30 candidate jump
+times. Throughput: trial-steps per second of a second (compiled) Monte Carlo run, for
+the paper EKF and the jump-test EKF.
+
+Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...]
+"""
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import contforce as cf
+from contforce.spatial import spatial_test1, spatial_test2
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=64)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--filters", default="paper,recursive,jump0,jump,iterated,unscented")
+    parser.add_argument("--latency-repeats", type=int, default=3, help="runs over the 100 steps")
+    args = parser.parse_args()
+    robot = cf.SpatialTendonRobot()
+    n = robot.num_actuators
+    Q = jnp.diag(jnp.array([1e-3**2] * 3 + [np.radians(1.0) ** 2] * 3 + [0.125**2] * n))
+    Sigma_F = jnp.eye(3) * 1e-4
+    W_tau, W_F = jnp.eye(n) * 0.03**2, jnp.eye(3) * 2e-3**2
+    makers = {
+        "paper": ("paper EKF", lambda Qf: cf.PaperEKF(Qf, Sigma_F)),
+        "recursive": ("recursive EKF", lambda Qf: cf.RecursiveEKF(Qf, W_tau, W_F)),
+        "jump0": ("recursive EKF, jump test (W_F = 0)",
+                  lambda Qf: cf.RecursiveEKF(Qf, W_tau, 0 * W_F, jump_window=30)),
+        "jump": ("recursive EKF, jump test (W_F = (0.3 mN)²)",
+                 lambda Qf: cf.RecursiveEKF(Qf, W_tau, jnp.eye(3) * 0.3e-3**2, jump_window=30)),
+        "iterated": ("iterated EKF", lambda Qf: cf.IteratedEKF(Qf, W_tau, W_F)),
+        "unscented": ("UKF", lambda Qf: cf.UnscentedKF(Qf, W_tau, W_F)),
+        "window": ("sliding-window MAP (10)", lambda Qf: cf.SlidingWindowMAP(Qf, window=10)),
+    }
+    chosen = args.filters.split(",")
+    cases = [("spatial-test1", spatial_test1(), 1, 10), ("spatial-test1", spatial_test1(), 10, 10),
+             ("spatial-test2", spatial_test2(robot), 1, 50), ("spatial-test2", spatial_test2(robot), 100, 50)]
+    print(f"{args.trials} trials, seed {args.seed}, device {jax.devices()[0].device_kind}; RMSE and bound in mN; "
+          "throughput in trial-steps per second (a second, compiled run)")
+    print("| case | N | filter | final RMSE | CRLB | ratio | final NEES | 3σ coverage | failures | trial-steps/s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for name, scenario, N, static_from in cases:
+        bound = float(cf.rms(cf.scenario_force_crlb(robot, scenario, Q / N, static_from)))
+        for key in chosen:
+            label, make = makers[key]
+            run = lambda: cf.monte_carlo(robot, scenario, make(Q / N), Q, num_trials=args.trials,  # noqa: E731
+                                         seed=args.seed, num_average=N).metrics
+            m = run()
+            rate = "—"
+            if key in ("paper", "jump") and N == 1:
+                t = time.perf_counter()
+                run()
+                rate = f"{args.trials * scenario.num_steps / (time.perf_counter() - t):.0f}"
+            print(f"| {name} | {N} | {label} | {m['final_rmse'] * 1e3:.2f} | {bound * 1e3:.2f} | "
+                  f"{m['final_rmse'] / bound:.2f} | {m['final_nees']:.2f} | {m['final_coverage_3sigma']:.2f} | "
+                  f"{m['solver_failures']:.0f} | {rate} |", flush=True)
+
+    # Single-step latency: the jitted step, one measurement at a time, fed back.
+    scenario = spatial_test1()
+    z_true, _ = cf.true_measurements(robot, scenario)
+    zs = cf.simulate_measurements(jax.random.key(0), z_true, Q, 1, robot.measurement_space)
+    print()
+    print("| filter (spatial-test1, one measurement per call) | median ms | 90th percentile ms |")
+    print("|---|---|---|")
+    for key in chosen:
+        label, make = makers[key]
+        filt = make(Q)
+        step = jax.jit(lambda state, z, filt=filt: filt.step(robot, state, z))
+        jax.block_until_ready(step(filt.init(robot, zs[0]), zs[0]))  # compile
+        times = []
+        for _ in range(args.latency_repeats):
+            state = filt.init(robot, zs[0])
+            for z in zs:
+                t = time.perf_counter()
+                state, out = step(state, z)
+                jax.block_until_ready(out)
+                times.append(time.perf_counter() - t)
+        ms = np.asarray(times) * 1e3
+        print(f"| {label} | {np.median(ms):.2f} | {np.percentile(ms, 90):.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

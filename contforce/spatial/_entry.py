@@ -1,0 +1,107 @@
+"""`[robot] model = "spatial"`: how the commands build and measure the spatial robot
+(SPATIAL.md, sections 7 and 8)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..apps._config import ConfigError, Tables, check_type, reject_unknown
+from ..apps._registry import ModelEntry, signature_defaults
+
+MN = 1e-3
+
+_TENDON_KEYS = {
+    "straight": {"offset": "body-frame [x, y] (m), or a radial offset (m) with angle_deg",
+                 "angle_deg": "angle from the body x axis (deg), with a scalar offset",
+                 "end": "arc length where it ends (m); default the tip"},
+    "helical": {"offset": "radial offset (m)", "phase_deg": "phase (deg)", "rate": "twist rate (rad/m)",
+                "end": "arc length where it ends (m); default the tip"},
+}
+
+
+def _tendon(spec, where):
+    from ._tendons import Tendon
+
+    if not isinstance(spec, dict):
+        raise ConfigError(f"{where} must be a table such as {{ kind = \"straight\", offset = [0.008, 0.0] }}")
+    spec = dict(spec)
+    kind = spec.pop("kind", "straight")
+    if kind not in _TENDON_KEYS:
+        raise ConfigError(f"{where}.kind must be one of {', '.join(_TENDON_KEYS)}, got {kind!r}")
+    reject_unknown(where, spec, set(_TENDON_KEYS[kind]))
+    end = spec.get("end")
+    if end is not None:
+        end = check_type(f"{where}.end", end, float)
+    if kind == "straight":
+        offset = spec.get("offset", [0.008, 0.0])
+        angle = spec.get("angle_deg")
+        if angle is not None:
+            return Tendon.straight(check_type(f"{where}.offset", offset, float),
+                                   angle=math.radians(check_type(f"{where}.angle_deg", angle, float)), end=end)
+        return Tendon.straight(check_type(f"{where}.offset", offset, list), end=end)
+    return Tendon.helical(check_type(f"{where}.offset", spec.get("offset", 0.008), float),
+                          math.radians(check_type(f"{where}.phase_deg", spec.get("phase_deg", 0.0), float)),
+                          check_type(f"{where}.rate", spec.get("rate", 10.0), float), end=end)
+
+
+def _build(values):
+    from ._robot import SpatialTendonRobot
+
+    kwargs = dict(values)
+    if "tendons" in kwargs:
+        specs = kwargs["tendons"]
+        if not specs:
+            raise ConfigError("robot.tendons must list at least one tendon")
+        kwargs["tendons"] = [_tendon(t, f"robot.tendons[{i}]") for i, t in enumerate(specs)]
+    return SpatialTendonRobot(**kwargs)
+
+
+def _sigmas(v, model):
+    """σ per tangent component of the tip-pose measurement [p; φ; tensions] (SI)."""
+    return np.array([v["position_sigma_mm"] * 1e-3] * 3 + [math.radians(v["orientation_sigma_deg"])] * 3
+                    + [v["tension_sigma_N"]] * model.num_actuators)
+
+
+def _scenarios():
+    from ._scenarios import spatial_test1, spatial_test2
+
+    return {"spatial-test1": lambda model: spatial_test1(),
+            "spatial-test2": lambda model: spatial_test2(model)}
+
+
+def spatial_entry() -> ModelEntry:
+    from ._robot import SpatialTendonRobot
+
+    keys = signature_defaults(SpatialTendonRobot, {
+        "length": (float, "backbone length (m)"),
+        "radius": (float, "a solid rod's radius (m); default 0.4 mm"),
+        "outer_radius": (float, "a tube's outer radius (m), with inner_radius"),
+        "inner_radius": (float, "a tube's inner radius (m)"),
+        "youngs_modulus": (float, "Young's modulus (Pa)"),
+        "shear_modulus": (float, "shear modulus (Pa); default from poisson_ratio"),
+        "poisson_ratio": (float, "Poisson's ratio; default 0.3"),
+        "kirchhoff": (bool, "inextensible and unshearable (true) or the full Cosserat rod (false)"),
+        "density": (float, "the rod's density (kg/m³), for its weight"),
+        "gravity": (list, "gravity (m/s², world [x, y, z])"),
+        "distributed_force": (list, "a further uniform load (N/m, world)"),
+        "kink_forces": (bool, "the push of continuing tendons where another ends"),
+        "load": (str, "what the filters estimate: force (tip, 3), wrench (tip, 6) or point (at load_at, 3)"),
+        "load_at": (float, "arc length of the point force when load = \"point\" (m)"),
+    })
+    keys["tendons"] = (Tables, None, ("tendon tables, e.g. [{ kind = \"straight\", offset = [0.008, 0.0], end = 0.242 }, "
+                                    "{ kind = \"helical\", offset = 0.008, phase_deg = 0, rate = 10 }]; default four "
+                                    "straight tendons at 8 mm, 0/90/180/270 deg"))
+    return ModelEntry(
+        name="spatial", build=_build, keys=keys,
+        sensor_keys={
+            "position_sigma_mm": (float, 1.0, "tip-position sensor σ per axis (mm)"),
+            "orientation_sigma_deg": (float, 1.0, "tip-orientation sensor σ per axis (deg, world rotation vector)"),
+            "tension_sigma_N": (float, 0.125, "tension sensor σ per tendon (N)"),
+        },
+        sensor_sigmas=_sigmas,
+        process_key=("process_tension_sigma_mN", MN, 30.0,
+                     "recursive/iterated/unscented: tension random-walk σ per step (mN)"),
+        scenarios=_scenarios(),
+    )
