@@ -21,6 +21,25 @@ import sys
 import time
 
 
+def step_times(filt, model, zs, repeats: int):
+    """Seconds of each call of the jitted `filt.step`, one measurement at a time, the
+    state fed back, over `repeats` runs through `zs` (after one compiling call), and
+    the last step's output."""
+    import jax
+
+    step = jax.jit(lambda state, z: filt.step(model, state, z))
+    jax.block_until_ready(step(filt.init(model, zs[0]), zs[0]))  # compile
+    times = []
+    for _ in range(repeats):
+        state = filt.init(model, zs[0])
+        for z in zs:
+            t = time.perf_counter()
+            state, out = step(state, z)
+            jax.block_until_ready(out)
+            times.append(time.perf_counter() - t)
+    return times, out
+
+
 def measure(dispatch: str, repeats: int) -> None:
     import jax
 
@@ -51,19 +70,9 @@ def measure(dispatch: str, repeats: int) -> None:
     print("| filter | median µs | 90th percentile µs | 99th percentile µs |")
     print("|---|---|---|---|")
     for name, filt in filters.items():
-        step = jax.jit(lambda state, z, filt=filt: filt.step(robot, state, z))
-        state = filt.init(robot, zs[0])
-        jax.block_until_ready(step(state, zs[0]))  # compile
-        times = []
-        for _ in range(repeats):
-            state = filt.init(robot, zs[0])
-            for z in zs:
-                t = time.perf_counter()
-                state, out = step(state, z)
-                jax.block_until_ready(out)
-                times.append(time.perf_counter() - t)
-            if not bool(out.ok):
-                raise RuntimeError(f"{name}: a model solve failed in the timed run")
+        times, out = step_times(filt, robot, zs, repeats)
+        if not bool(out.ok):
+            raise RuntimeError(f"{name}: a model solve failed in the timed run")
         us = np.asarray(times) * 1e6
         print(f"| {name} | {np.median(us):.0f} | {np.percentile(us, 90):.0f} | "
               f"{np.percentile(us, 99):.0f} |", flush=True)

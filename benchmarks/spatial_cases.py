@@ -19,6 +19,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from bench_latency import step_times  # benchmarks/ is on the path when run as a script
 
 import contforce as cf
 from contforce.spatial import spatial_test1, spatial_test2
@@ -58,8 +59,10 @@ def main():
         bound = float(cf.rms(cf.scenario_force_crlb(robot, scenario, Q / N, static_from)))
         for key in chosen:
             label, make = makers[key]
-            run = lambda: cf.monte_carlo(robot, scenario, make(Q / N), Q, num_trials=args.trials,  # noqa: E731
-                                         seed=args.seed, num_average=N).metrics
+            def run(scenario=scenario, make=make, N=N):
+                return cf.monte_carlo(robot, scenario, make(Q / N), Q, num_trials=args.trials,
+                                      seed=args.seed, num_average=N).metrics
+
             m = run()
             rate = "—"
             if key in ("paper", "jump") and N == 1:
@@ -79,17 +82,7 @@ def main():
     print("|---|---|---|")
     for key in chosen:
         label, make = makers[key]
-        filt = make(Q)
-        step = jax.jit(lambda state, z, filt=filt: filt.step(robot, state, z))
-        jax.block_until_ready(step(filt.init(robot, zs[0]), zs[0]))  # compile
-        times = []
-        for _ in range(args.latency_repeats):
-            state = filt.init(robot, zs[0])
-            for z in zs:
-                t = time.perf_counter()
-                state, out = step(state, z)
-                jax.block_until_ready(out)
-                times.append(time.perf_counter() - t)
+        times, _ = step_times(make(Q), robot, zs, args.latency_repeats)
         ms = np.asarray(times) * 1e3
         print(f"| {label} | {np.median(ms):.2f} | {np.percentile(ms, 90):.2f} |", flush=True)
 
