@@ -30,7 +30,9 @@ def main():
     parser.add_argument("--trials", type=int, default=64)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--filters", default="paper,recursive,jump0,jump,iterated,unscented")
-    parser.add_argument("--latency-repeats", type=int, default=3, help="runs over the 100 steps")
+    parser.add_argument("--cases", default="0,1,2,3", help="which of the four cases (0: test 1, 1: test 1 mean "
+                        "of 10, 2: test 2, 3: test 2 mean of 100)")
+    parser.add_argument("--latency-repeats", type=int, default=3, help="runs over the 100 steps (0: no latency table)")
     args = parser.parse_args()
     robot = cf.SpatialTendonRobot()
     n = robot.num_actuators
@@ -49,8 +51,10 @@ def main():
         "window": ("sliding-window MAP (10)", lambda Qf: cf.SlidingWindowMAP(Qf, window=10)),
     }
     chosen = args.filters.split(",")
+    picked = [int(c) for c in args.cases.split(",")]
     cases = [("spatial-test1", spatial_test1(), 1, 10), ("spatial-test1", spatial_test1(), 10, 10),
              ("spatial-test2", spatial_test2(robot), 1, 50), ("spatial-test2", spatial_test2(robot), 100, 50)]
+    cases = [cases[i] for i in picked]
     print(f"{args.trials} trials, seed {args.seed}, device {jax.devices()[0].device_kind}; RMSE and bound in mN; "
           "throughput in trial-steps per second (a second, compiled run)")
     print("| case | N | filter | final RMSE | CRLB | ratio | final NEES | 3σ coverage | failures | trial-steps/s |")
@@ -73,6 +77,8 @@ def main():
                   f"{m['final_rmse'] / bound:.2f} | {m['final_nees']:.2f} | {m['final_coverage_3sigma']:.2f} | "
                   f"{m['solver_failures']:.0f} | {rate} |", flush=True)
 
+    if args.latency_repeats <= 0:
+        return
     # Single-step latency: the jitted step, one measurement at a time, fed back.
     scenario = spatial_test1()
     z_true, _ = cf.true_measurements(robot, scenario)

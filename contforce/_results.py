@@ -32,6 +32,10 @@ class RESULTS(eqxi.Enumeration):
         "contforce: the fixed-step integration of the rod did not complete "
         "(diffrax reported a failure); the pose is not valid."
     )
+    map_failed = (
+        "contforce: the static-load MAP's Levenberg-Marquardt iteration did not converge "
+        "within max_iterations (static_load_map); the estimate and evidence are not valid."
+    )
 
 
 def first_failure(results: RESULTS, mask=None) -> RESULTS:

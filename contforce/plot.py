@@ -1,7 +1,8 @@
 """Plotting on a matplotlib Axes: robots, uncertainty ellipses, filter runs.
 
 Every function draws on the `ax` it is given and returns the artists it made, so
-users compose their own figures. Lengths are drawn in mm and forces in mN (the
+users compose their own figures. The spatial robot is drawn in 3-D
+(`figure_3d`, `plot_spatial_robot`, `plot_force_arrow_3d`, `plot_force_ellipsoid`). Lengths are drawn in mm and forces in mN (the
 library itself is SI). One style for every figure contforce writes:
 
     import matplotlib.pyplot as plt, contforce as cf, contforce.plot as cfp
@@ -123,13 +124,19 @@ def plot_error_bands(ax, errors, *, steps=None, crlb=None, color=FORCE_COLOR, la
     return arts
 
 
-def plot_force_estimates(ax, F_est, F_cov=None, F_true=None, *, steps=None, k: float = 1.0):
-    """One filter run: Fx and Fy estimates (T, 2) with ±kσ bands from F_cov (T, 2, 2)
-    and the true force (T, 2), all in N, drawn in mN. Returns the artists."""
+def plot_force_estimates(ax, F_est, F_cov=None, F_true=None, *, steps=None, k: float = 1.0, names=None):
+    """One filter run: the load's estimates (T, d) with ±kσ bands from F_cov (T, d, d)
+    and the true load (T, d), all in N, drawn in mN; `names` label the components
+    (default Fx, Fy, Fz for up to three). Returns the artists."""
     F_est = np.asarray(F_est, dtype=float)
+    d = F_est.shape[1]
+    if names is None:
+        names = ("Fx", "Fy", "Fz")[:d] if d <= 3 else tuple(f"F{i + 1}" for i in range(d))
+    colors = ("tab:orange", "tab:purple", "tab:green", "tab:brown", "tab:pink", "tab:olive")
     t = np.arange(len(F_est)) if steps is None else np.asarray(steps)
     arts = []
-    for i, (name, color) in enumerate((("Fx", "tab:orange"), ("Fy", "tab:purple"))):
+    for i, name in enumerate(names):
+        color = colors[i % len(colors)]
         arts.append(ax.plot(t, F_est[:, i] * 1e3, color=color, lw=1.2, label=f"{name} estimate")[0])
         if F_cov is not None:
             sd = np.sqrt(np.asarray(F_cov, dtype=float)[:, i, i]) * 1e3
@@ -195,3 +202,83 @@ def plot_filter_run(ax, robot, scenario, F_est, F_cov, *, steps: Sequence[int], 
     ax.set_ylabel("y (mm)")
     ax.legend(loc="best", title=f"force: 1 mN = {force_scale:g} mm")
     return arts
+
+
+# --- the spatial robot, in 3-D (an Axes with projection="3d") ----------------------------
+
+
+def figure_3d(figsize=(5.5, 5.0)):
+    """A figure with one 3-D Axes, under contforce's style."""
+    import matplotlib.pyplot as plt
+
+    with plt.rc_context(STYLE):
+        fig = plt.figure(figsize=figsize)
+        return fig, fig.add_subplot(projection="3d")
+
+
+def plot_spatial_robot(ax, robot, tensions, force=None, moment=None, *, point_forces=(), num_points: int = 48,
+                       tendons: bool = True, discs: Sequence[float] = (), color=ROBOT_COLOR, label=None):
+    """Draw a `cf.SpatialTendonRobot`'s backbone at (tensions, tip force, tip moment,
+    `point_forces`) in mm on a 3-D Axes, with its tendons (each its routing r(s) carried
+    by the backbone's frames, up to where it ends) and markers at the arc lengths
+    `discs`. Returns the artists."""
+    import jax.numpy as jnp
+
+    L = robot.length_hint
+    # one solve: the drawing's samples and the discs together
+    at = tuple(sorted({*(float(s) for s in np.linspace(L / num_points, L, num_points)), *map(float, discs)}))
+    pts, Rs = robot.backbone(jnp.asarray(tensions, dtype=float), force, moment, at=at, point_forces=point_forces)
+    pts = np.vstack([np.zeros(3), np.asarray(pts)])
+    Rs = np.concatenate([np.eye(3)[None], np.asarray(Rs)])
+    s = np.r_[0.0, at]
+    arts = [ax.plot(*_mm(pts).T, color=color, lw=2.0, label=label)[0]]
+    if tendons:
+        for k, tendon in enumerate(robot.tendons):
+            end = L if tendon.end is None else tendon.end
+            keep = s <= end + 1e-12
+            r = np.stack([np.asarray(tendon.routing(jnp.asarray(si))[0]) for si in s[keep]])
+            path = pts[keep] + np.einsum("kij,kj->ki", Rs[keep], r)
+            arts.append(ax.plot(*_mm(path).T, color=f"C{k}", lw=0.8, alpha=0.8,
+                                label="tendons" if k == 0 else None)[0])
+    if discs:
+        rows = [at.index(float(d)) + 1 for d in discs]
+        arts.append(ax.scatter(*_mm(pts[rows]).T, color=color, s=12, depthshade=False))
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    _equal_3d(ax, _mm(pts))
+    return arts
+
+
+def plot_force_arrow_3d(ax, at, F, *, force_scale: float = 1.0, color=TRUTH_COLOR, label=None, **kwargs):
+    """Draw a force F (N, world) as an arrow from `at` (m) on a 3-D Axes: 1 mN is drawn
+    as `force_scale` mm. Returns the Quiver."""
+    at, F = _mm(at), _mm(F) * force_scale
+    kwargs.setdefault("arrow_length_ratio", 0.15)
+    kwargs.setdefault("lw", 1.5)
+    return ax.quiver(*at, *F, color=color, label=label, **kwargs)
+
+
+def plot_force_ellipsoid(ax, cov, center, *, k: float = 3.0, force_scale: float = 1.0, color=FORCE_COLOR,
+                         label=None, alpha: float = 0.25, **kwargs):
+    """Draw the kσ ellipsoid of a force covariance `cov` (3, 3, N²) around `center` (m),
+    on the scale of `plot_force_arrow_3d` (1 mN = `force_scale` mm): where the arrow's
+    head may lie. Returns the surface."""
+    cov = np.asarray(cov, dtype=float)
+    w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 36), np.linspace(0, np.pi, 18))
+    sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
+    radii = k * np.sqrt(np.clip(w, 0, None)) * 1e3 * force_scale  # mN -> mm
+    pts = sphere @ (V * radii).T + _mm(center)
+    return ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], color=color, alpha=alpha, lw=0,
+                           label=label, **kwargs)
+
+
+def _equal_3d(ax, pts):
+    """Equal scales on the three axes around the points (mm)."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    mid, half = (lo + hi) / 2, max(np.max(hi - lo) / 2, 1.0)
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_box_aspect((1, 1, 1))

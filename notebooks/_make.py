@@ -188,6 +188,66 @@ print(f"mean worst force sigma: {float(a.baseline) * 1e3:.2f} -> {float(a.object
 assert float(a.objective) < float(a.baseline)""",
 ]
 
+SPATIAL = [
+    """md:# Force sensing on the spatial robot: which disc does a weight hang from?
+
+SPATIAL.md's disc load: the default spatial robot (the paper's 0.242 m spring-steel
+backbone, four straight tendons at 8 mm) holds fixed tensions; a 5 g weight (49 mN)
+hangs from one of its discs 3…10. A **shape sensor** (stereo cameras or EM sensors on
+the ten discs, 0.5 mm per axis, plus the tensions at 0.125 N) takes the mean of 10
+measurements per step for 20 steps. Each candidate disc is a model; the static-load
+MAP of each (`cf.static_load_map`) gives its evidence, and `cf.compare_models` the
+posterior over the discs.""",
+    """import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import jax, jax.numpy as jnp, numpy as np
+import contforce as cf
+import contforce.plot as cfp
+
+robot = cf.SpatialTendonRobot(sensor="shape")       # the ten discs at L/10 ... L
+discs = robot.sensor_at
+candidates = robot.point_load_candidates(direction=[-1.0, 0.0, 0.0])   # discs 3..10, weight along -x
+scenario = cf.disc_load(candidates[0])
+tensions = scenario.tau[0]
+weight = float(scenario.F[0, 0])
+Q = np.diag(np.r_[np.full(30, 0.5e-3), np.full(4, 0.125)] ** 2)
+print(f"{len(candidates)} candidate discs at s = {np.round(np.asarray(discs[2:]) * 1e3, 1)} mm; "
+      f"the weight {weight * 1e3:.2f} N·1e-3; measurement: {robot.measurement_space.dim} numbers")""",
+    """md:## The weight at disc 8, in 3-D
+
+The backbone with its tendons (each drawn along its routing, carried by the backbone's
+frames) and the discs; the weight as an arrow (1 mN drawn as 1 mm), and around its head
+the 3σ ellipsoid of the Cramér–Rao bound on a force free in 3-D at that disc, from
+these 20 steps of the shape sensor (`cf.force_crlb` on the point-load model): the
+weight's vertical and sideways components are resolved to about a millinewton, its
+component along the backbone to tens.""",
+    """P = jnp.array([-weight, 0.0, 0.0])
+at8 = robot.estimating("point", discs[7])               # a free 3-D force at disc 8
+bound = cf.force_crlb(at8, tensions, P, Q / 10, num_measurements=20)
+print("3-sigma of the force bound along its principal axes (mN):",
+      np.round(3 * np.sqrt(np.linalg.eigvalsh(np.asarray(bound))) * 1e3, 2))
+fig, ax = cfp.figure_3d()
+cfp.plot_spatial_robot(ax, robot, tensions, point_forces=[(discs[7], P)], discs=discs, label="weight at disc 8")
+pts, _ = robot.backbone(tensions, point_forces=[(discs[7], P)], at=(discs[7],))
+cfp.plot_force_arrow_3d(ax, pts[0], P, label="weight")
+cfp.plot_force_ellipsoid(ax, bound, np.asarray(pts[0]) + np.asarray(P), k=3)
+ax.legend(fontsize=7);""",
+    """md:## Direction known: the evidence picks the disc
+
+Every disc in turn is the truth of two Monte Carlo trials (`cf.selection_monte_carlo`;
+`benchmarks/disc_location.py` runs 50 per disc for the README, and the case of a force
+free in 3-D, where neighbouring discs are harder to tell apart). SPATIAL.md's target is
+the right disc in at least 95 % of trials; `predicted` is the union bound from each
+rival disc's least χ² on the truth's noise-free measurements.""",
+    """res = cf.selection_monte_carlo(candidates, scenario, Q, num_trials=2, num_average=10, seed=0)
+for k in range(len(candidates)):
+    print(f"disc {k + 3:2d}: right {res.accuracy[k]:.0%}, predicted >= {res.predicted_accuracy[k]:.1%}, "
+          f"weight {np.mean(res.F_est[k, :, 0]) * 1e3:.2f} mN (true {weight * 1e3:.2f})")
+assert np.all(res.accuracy == 1.0) and res.failures.sum() == 0
+assert np.all(np.abs(res.F_est[..., 0] - weight) < 5e-3)""",
+]
+
 for name, cells in (("01_reproducing_the_paper", PAPER), ("02_api_tutorial", TUTORIAL),
-                    ("03_sensor_accuracy", SENSORS)):
+                    ("03_sensor_accuracy", SENSORS), ("04_spatial_force_sensing", SPATIAL)):
     nbf.write(nb(cells), HERE / f"{name}.ipynb")

@@ -85,11 +85,13 @@ class RefRod:
         cuts = sorted({*ends, *[s for s, _ in points], self.L})
         y = np.concatenate([np.zeros(3), np.eye(3).ravel(), x0[:3], x0[3:]])
         start = 0.0
+        self.cut_positions = {}
         for c in cuts:
             active = [i for i, e in enumerate(ends) if e >= c - 1e-12]
             sol = solve_ivp(self.rhs, (start, c), y, method="DOP853", rtol=rtol, atol=atol, args=(tau, active))
             y = sol.y[:, -1].copy()
             p, R, n, m = y[:3], y[3:12].reshape(3, 3), y[12:15], y[15:18]
+            self.cut_positions[c] = p.copy()
             n, m = n.copy(), m.copy()
             ending = [i for i in active if abs(ends[i] - c) < 1e-12]
             cont = [i for i in active if i not in ending]

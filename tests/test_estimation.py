@@ -214,3 +214,114 @@ def test_paper_test1_error_falls_and_the_better_sensor_gives_smaller_flatter_ell
     minor_b, major_b = axes(better)
     assert major_b * minor_b < 0.5 * major_q * minor_q  # smaller (area)
     assert major_b / minor_b > 1.5 * major_q / minor_q  # flatter
+
+
+# ---------------------------------------------------------------------------------------
+# The static-load MAP, its evidence, model comparison
+
+
+def _linear(seed, k=3, n=2, d=2):
+    r = np.random.default_rng(seed)
+    return cf.LinearForceModel(jnp.asarray(r.normal(size=k)), jnp.asarray(r.normal(size=(k, n))),
+                               jnp.asarray(r.normal(size=(k, d))))
+
+
+def _gaussian_evidence(model, zs, Q, P0, F0, s):
+    """log p(z_1..N) of the linear model with τ ~ N(0, s² I) (a dense Gaussian over all
+    the stacked measurements), plus log(2π s²)^(n/2): the flat-prior limit as s grows."""
+    J, C, p0 = (np.asarray(a) for a in (model.J, model.C, model.p0))
+    n, d = J.shape[1], C.shape[1]
+    N = zs.shape[0]
+    H = np.tile(np.block([[J, C], [np.eye(n), np.zeros((n, d))]]), (N, 1))
+    mean = np.tile(np.concatenate([p0 + C @ F0, np.zeros(n)]), N)
+    P = scipy_block_diag(s**2 * np.eye(n), P0)
+    S = H @ P @ H.T + np.kron(np.eye(N), Q)
+    r = zs.reshape(-1) - mean
+    _, logdet = np.linalg.slogdet(S)
+    return -0.5 * (r @ np.linalg.solve(S, r) + logdet + r.size * np.log(2 * np.pi)) + 0.5 * n * np.log(2 * np.pi * s**2)
+
+
+def scipy_block_diag(*blocks):
+    import scipy.linalg
+
+    return scipy.linalg.block_diag(*blocks)
+
+
+def test_static_load_evidence_is_the_linear_gaussian_marginal_likelihood():
+    """For a linear model the Laplace evidence is exact: it equals the dense Gaussian
+    marginal likelihood of all N measurements (the flat τ prior as the limit of a broad
+    one), and the MAP and its covariance are the Gaussian posterior's; the model
+    comparison's posterior follows from the two evidences."""
+    rng = np.random.default_rng(0)
+    m1, m2 = _linear(1), _linear(2)
+    Q = np.diag(rng.uniform(0.5, 1.5, 5)) * 0.01
+    P0, F0 = np.diag([0.3, 0.5]), np.array([0.1, -0.2])
+    tau, F = np.array([0.3, -0.4]), np.array([0.2, 0.1])
+    h = np.concatenate([np.asarray(m1.p0) + np.asarray(m1.J) @ tau + np.asarray(m1.C) @ F, tau])
+    zs = h + rng.multivariate_normal(np.zeros(5), Q, size=6)
+    logs = []
+    for m in (m1, m2):
+        est = cf.static_load_map(m, zs, Q, P_F0=P0, F0=F0)
+        assert est.ok
+        # Richardson extrapolation of the broad prior's O(1/s²) error to s → ∞
+        # (s = 10 and 100: a broader prior loses digits to the dense covariance's condition)
+        e1, e2 = (_gaussian_evidence(m, zs, Q, P0, F0, s) for s in (1e1, 1e2))
+        exact = e2 + (e2 - e1) / 99
+        assert float(est.log_evidence) == pytest.approx(exact, abs=1e-6)
+        logs.append(exact)
+    # the Gaussian posterior of F (τ's prior flat): information form
+    J, C = np.asarray(m1.J), np.asarray(m1.C)
+    A = np.block([[J, C], [np.eye(2), np.zeros((2, 2))]])
+    info = 6 * A.T @ np.linalg.solve(Q, A) + scipy_block_diag(np.zeros((2, 2)), np.linalg.inv(P0))
+    r = (zs - np.concatenate([np.asarray(m1.p0), np.zeros(2)])).sum(axis=0)
+    x = np.linalg.solve(info, A.T @ np.linalg.solve(Q, r) + np.r_[0, 0, np.linalg.solve(P0, F0)])
+    est = cf.static_load_map(m1, zs, Q, P_F0=P0, F0=F0)
+    sigma = np.sqrt(np.diag(np.linalg.inv(info)))
+    assert np.all(np.abs(np.r_[est.actuation, est.F] - x) < 1e-4 * sigma)  # the stopping tolerance
+    np.testing.assert_allclose(est.F_cov, np.linalg.inv(info)[2:, 2:], rtol=1e-9)
+    cmp = cf.compare_models([m1, m2], zs, Q, P_F0=P0, F0=F0, prior=[0.25, 0.75])
+    logit = np.array(logs) + np.log([0.25, 0.75])
+    np.testing.assert_allclose(cmp.posterior, np.exp(logit - np.logaddexp(*logit)), atol=1e-9)
+    assert int(cmp.best) == 0
+
+
+def test_static_load_map_on_the_robot_matches_scipy_least_squares():
+    """On the planar robot (nonlinear), the Gauss–Newton MAP of a static load from five
+    measurements equals SciPy's least_squares on the same whitened residuals."""
+    from scipy.optimize import least_squares
+
+    robot = cf.PlanarTendonRobot()
+    tau, F = jnp.array([12e-3, 6e-3]), jnp.array([0.03, 0.02])
+    sig = np.array([1e-3, 1e-3, np.radians(1.0), 1e-3, 1e-3])
+    Q = np.diag(sig**2)
+    z = np.concatenate([np.asarray(robot.tip_pose(tau, F)), np.asarray(tau)])
+    zs = z + np.random.default_rng(1).normal(size=(5, 5)) * sig
+    est = cf.static_load_map(robot, zs, Q, P_F0=0.2**2)
+    assert est.ok
+    pose = jax.jit(lambda t, f: robot.tip_pose(t, f))
+
+    def whitened(x):
+        h = np.concatenate([np.asarray(pose(jnp.asarray(x[:2]), jnp.asarray(x[2:]))), x[:2]])
+        return np.concatenate([((zs - h) / sig).ravel(), x[2:] / 0.2])
+
+    ref = least_squares(whitened, np.r_[zs[:, 3:].mean(axis=0), 0.0, 0.0], method="lm", x_scale=[1e-3, 1e-3, 1e-2, 1e-2],
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    x = np.r_[est.actuation, est.F]
+    # at least as low a cost as SciPy's optimum, and the same point to 1e-4 of the posterior σ
+    assert np.sum(whitened(x) ** 2) <= np.sum(whitened(ref.x) ** 2) + 1e-10
+    sigma = np.sqrt(np.r_[np.diag(est.actuation_cov), np.diag(est.F_cov)])
+    assert np.all(np.abs(x - ref.x) < 1e-4 * sigma), (x - ref.x) / sigma
+    assert float(est.chi2) == pytest.approx(np.sum(whitened(x)[:-2] ** 2), rel=1e-10)
+
+
+def test_static_load_map_rejects_bad_input():
+    m = _linear(1)
+    Q = np.eye(5) * 0.01
+    with pytest.raises(ValueError, match=r"zs must have shape \(N, 5\)"):
+        cf.static_load_map(m, np.zeros((3, 4)), Q)
+    with pytest.raises(ValueError, match="Q must be positive definite"):
+        cf.static_load_map(m, np.zeros((3, 5)), -Q)
+    with pytest.raises(ValueError, match="measures something else"):
+        cf.compare_models([m, _linear(2, k=4)], np.zeros((3, 5)), Q)
+    with pytest.raises(ValueError, match="prior must be K = 2"):
+        cf.compare_models([m, _linear(2)], np.zeros((3, 5)), Q, prior=[1.0, -1.0])

@@ -347,3 +347,51 @@ def test_bad_inputs_raise():
         Tendon.straight([RHO, 0.0], end=-1.0)
     with pytest.raises(ValueError, match="jacobian_steps"):
         SpatialSolver(jacobian_steps=0)
+
+
+# ---------------------------------------------------------------------------------------
+# The shape sensor and a load at an unknown disc (SPATIAL.md section 7)
+
+SHAPE = SpatialTendonRobot(sensor="shape")
+DISC_TAU = jnp.array([1.0, 0.3, 0.2, 0.3])
+WEIGHT = 0.005 * 9.81
+# Which disc the weight hangs from (cf.selection_monte_carlo over the eight candidate discs)
+# is checked by notebooks/04_spatial_force_sensing.ipynb, which the suite executes.
+
+
+def test_shape_sensor_with_a_point_load_at_every_disc_matches_scipy():
+    """The shape sensor's output (the ten discs' positions) for the weight at disc 8 of
+    the candidates 3…10 (point loads at every candidate disc, all but one zero: the
+    discs' pieces integrated in one scan) against the SciPy reference's positions at
+    its cuts; the layout of the output space, and the other sensors' subsets."""
+    discs = SHAPE.sensor_at
+    assert discs == pytest.approx([L * k / 10 for k in range(1, 11)])
+    assert SHAPE.output_space.dim == 30 and SHAPE.measurement_space.coordinate_names[-7:] == (
+        "x10", "y10", "z10", "T1", "T2", "T3", "T4")
+    candidates = SHAPE.point_load_candidates(direction=[-1.0, 0.0, 0.0])
+    assert len(candidates) == 8 and candidates[5].load_dim == 1 and candidates[5].load_at == discs[2:]
+    pred = candidates[5].predict(DISC_TAU, jnp.array([WEIGHT]))
+    assert pred.ok
+    rod = reference_rod(SHAPE)
+    P = np.array([-WEIGHT, 0.0, 0.0])
+    points = [(s, P if k == 7 else np.zeros(3)) for k, s in enumerate(discs)]
+    rod.solve(np.asarray(DISC_TAU), points=points)
+    expected = np.concatenate([rod.cut_positions[c] for c in sorted(rod.cut_positions)])
+    np.testing.assert_allclose(np.asarray(pred.value), expected, rtol=0, atol=1e-8)
+    unloaded = candidates[5].predict(DISC_TAU, jnp.array([0.0]))
+    assert np.linalg.norm(np.asarray(pred.value - unloaded.value)[-3:]) > 0.01  # the weight moves the tip 1 cm+
+    # subsets: the tip position alone, the orientation alone, positions and orientation
+    assert DEFAULT.measuring("tip-pose", orientation=False).output_space.dim == 3
+    assert SHAPE.measuring("shape", at=(), orientation=True).output_space.dim == 3
+    both = SHAPE.measuring("shape", at=discs[-2:], orientation=True)
+    assert both.output_space.dim == 9 and both.output_space.size == 10
+    with pytest.raises(ValueError, match="sensor must be one of"):
+        SHAPE.measuring("camera")
+    with pytest.raises(ValueError, match="must measure some positions"):
+        SHAPE.measuring("shape", at=(), orientation=False)
+    with pytest.raises(ValueError, match="sensor_at must be an arc length"):
+        SHAPE.measuring("shape", at=(0.3,))
+    with pytest.raises(ValueError, match="load_direction must be a finite non-zero"):
+        SHAPE.estimating("point", 0.1, direction=[0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="not a wrench"):
+        SHAPE.estimating("wrench", direction=[1.0, 0.0, 0.0])

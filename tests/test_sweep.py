@@ -104,6 +104,23 @@ average = 4
 """
 
 
+DISC = """
+[robot]
+model = "spatial"
+sensor = "shape"
+load = "point"
+load_at = 0.2178
+load_direction = [-1.0, 0.0, 0.0]
+
+[[case]]
+name = "disc"
+scenario = "disc-load"
+filter = "window"
+shape_sigma_mm = 0.4
+average = 10
+"""
+
+
 def test_a_spatial_config_builds_the_robot_sensor_and_filters(run_cli, tmp_path):
     """`[robot] model = "spatial"` (SPATIAL.md section 8), in-process without a sweep:
     the tendon tables become the routings, the sensor keys the tip-pose covariance of
@@ -136,6 +153,20 @@ def test_a_spatial_config_builds_the_robot_sensor_and_filters(run_cli, tmp_path)
     np.testing.assert_allclose(np.asarray(fr.Q), Q / 4, rtol=1e-15)
 
     cfg = tmp_path / "bad.toml"
+    # the shape sensor and SPATIAL.md's disc load: a weight of known direction at disc 9
+    disc = parse_config(DISC)
+    shape = build_robot(disc)
+    assert shape.sensor == "shape" and len(shape.sensor_at) == 10 and shape.load_at == pytest.approx(0.2178)
+    assert shape.load_dim == 1 and np.allclose(np.asarray(shape.load_direction), [-1.0, 0.0, 0.0])
+    (case,) = disc.cases
+    Q = sensor_covariance(disc.robot, case.params, None, shape)
+    np.testing.assert_allclose(np.diag(Q), [0.4e-3**2] * 30 + [0.125**2] * 4, rtol=1e-15)
+    scenario = cf.disc_load(shape)
+    assert scenario.tau.shape == (20, 4) and np.allclose(np.asarray(scenario.F), 0.005 * 9.81)
+    cfg = tmp_path / "bad-disc.toml"
+    cfg.write_text(DISC.replace('sensor = "shape"', 'sensor = "stereo"'))
+    status, _, err = run_cli("sweep", cfg, "--out", tmp_path / "o")
+    assert status == 2 and "sensor must be one of" in err and err.count("\n") == 1, err
     for bad, key in [(SPATIAL.replace("position_sigma_mm", "angle_sigma_deg"), "angle_sigma_deg"),
                      (SPATIAL.replace('kind = "helical"', 'kind = "spiral"'), "robot.tendons[1].kind"),
                      (SPATIAL.replace("rate = 5.0", "twist = 5.0"), "twist"),
@@ -454,14 +485,18 @@ SPATIAL_ROW = [0.0, 0.05, 0.01, 0.23, 0.98, 0.0, 0.19899748742132398, 0.0, 1.0, 
      "line 3: (qw, qx, qy, qz) is not a unit quaternion: its norm is 0.92"),
     ([SPATIAL_ROW], SPATIAL_HEADER.replace(",qz", ""), "missing column(s) 'qz'"),
     ([SPATIAL_ROW[:-1]], SPATIAL_HEADER.replace(",T4", ""), "missing column(s) 'T4'"),
+    ([[0.0] * 30 + [1.0, 0.3, 0.2, 0.3]], ",".join([f"{a}{k}" for k in range(1, 11) for a in "xyz"][:-1]
+                                                   + ["x11", "T1", "T2", "T3", "T4"]), "missing column(s) 'z10'"),
 ])
 def test_a_spatial_log_is_checked_before_any_work(tmp_path, run_cli, rows, header, message):
     """`contforce estimate` with `[robot] model = "spatial"`: the log's columns are the
     tip position, the orientation as a unit quaternion (world <- body) and the
     tensions; a quaternion off the unit sphere or a missing column exits 2 naming
-    the line and column, before any filter runs."""
+    the line and column, before any filter runs. With the shape sensor the columns are
+    the discs' points x1, y1, z1 … x10, y10, z10."""
     cfg = tmp_path / "spatial.toml"
-    cfg.write_text('[robot]\nmodel = "spatial"\n')
+    shape = header.startswith("x1,")
+    cfg.write_text('[robot]\nmodel = "spatial"\n' + ('sensor = "shape"\n' if shape else ""))
     log = tmp_path / "bad.csv"
     _write_log(log, rows, header)
     status, _, err = run_cli("estimate", log, "--out", tmp_path / "o", "--config", cfg)

@@ -60,7 +60,17 @@ def _min_eig(M):
 
 
 def _bound_from_jacobians(J, C, sigmas):
-    return symmetrize(jnp.linalg.inv(_information_from_jacobians(J, C, sigmas)))
+    """The inverse of the force information, from the SVD of the whitened compliance
+    W = L⁻¹C (S = LLᵀ as in `_information_from_jacobians`): B = V Σ⁻² Vᵀ, without
+    forming WᵀW, whose condition is the square of W's (a wrench's forces and moments
+    differ in scale by orders of magnitude)."""
+    k = J.shape[0]
+    S = jnp.diag(sigmas[:k] ** 2) + (J * sigmas[k:] ** 2) @ J.T
+    W = jax.scipy.linalg.solve_triangular(jnp.linalg.cholesky(symmetrize(S)), C, lower=True)
+    d = C.shape[1]
+    _, s, vt = jnp.linalg.svd(W, full_matrices=True)
+    s2 = jnp.zeros(d, dtype=W.dtype).at[: s.shape[0]].set(s**2)  # fewer rows than d: unobservable directions
+    return symmetrize((vt.T / jnp.maximum(s2, 1e-200)) @ vt)
 
 
 def worst_force_sigma_from_jacobians(J, C, sigmas) -> Float[Array, ""]:

@@ -1,5 +1,6 @@
 """Estimation: the paper's EKF and principled force filters behind one interface,
-one module per family (`_paper`, `_kalman`, `_window`) on the shared pieces of
+one module per family (`_paper`, `_kalman`, `_window`; `_static` for a static load's
+batch MAP, evidence and model comparison) on the shared pieces of
 `_base`. Every filter runs on any `cf.AbstractForceModel`."""
 
 from ._base import (
@@ -14,4 +15,10 @@ from ._kalman import (
     UnscentedKF as UnscentedKF,
 )
 from ._paper import PaperEKF as PaperEKF, paper_ekf_step as paper_ekf_step, paper_ekf_update as paper_ekf_update
+from ._static import (
+    ModelComparison as ModelComparison,
+    StaticLoadEstimate as StaticLoadEstimate,
+    compare_models as compare_models,
+    static_load_map as static_load_map,
+)
 from ._window import AdaptiveWindowMAP as AdaptiveWindowMAP, SlidingWindowMAP as SlidingWindowMAP

@@ -31,8 +31,9 @@ from .._results import RESULTS, with_finite_check
 class FilterStep(eqx.Module):
     """What a filter reports at each step: the load mean (d,) and covariance (d, d) in
     SI units, and the `result` of the model solves and update behind this step (a
-    `cf.RESULTS`: a failed step leaves the filter's state unchanged and is counted,
-    never propagated; `ok` is `result == RESULTS.successful`)."""
+    `cf.RESULTS`: a failed step is counted, never propagated: the filter keeps its
+    previous state, or, where the model has no solution at its state, restarts from
+    its prior; `ok` is `result == RESULTS.successful`)."""
 
     F_mean: Float[Array, " d"]
     F_cov: Float[Array, "d d"]

@@ -73,10 +73,17 @@ class _RandomWalkFilter(AbstractForceFilter):
         return x, P
 
     def _finish(self, model, state, new, result):
+        """The step's outcome: `new` if it succeeded; if the model solve failed (the
+        state is where the model has no solution, e.g. an estimate overshooting past the
+        buckling load), a restart from the prior (τ from the next measurement), so that
+        one bad step does not fail every later one; if only the update is not finite
+        (a bad measurement), the previous state."""
         n = model.num_actuators
+        solve_failed = result != RESULTS.successful
         result = with_finite_check(result, new.x, new.P)
         ok = result == RESULTS.successful
-        new = mask(ok, new, state)
+        restart = self.init(model, None)
+        new = mask(ok, new, mask(solve_failed, restart, state))
         return new, FilterStep(new.x[n:], jnp.where(ok, new.P[n:, n:], jnp.nan), result)
 
 

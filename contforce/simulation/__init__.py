@@ -9,6 +9,7 @@ from ._montecarlo import (
     monte_carlo_rmse as monte_carlo_rmse,
     summarize as summarize,
 )
+from ._selection import SelectionResult as SelectionResult, selection_monte_carlo as selection_monte_carlo
 from ._measurements import simulate_measurements as simulate_measurements, true_measurements as true_measurements
 from ._scenarios import (
     Scenario as Scenario,

@@ -7,7 +7,7 @@ from ._robot import (
     default_tendons as default_tendons,
     two_segment_tendons as two_segment_tendons,
 )
-from ._scenarios import spatial_test1 as spatial_test1, spatial_test2 as spatial_test2
+from ._scenarios import disc_load as disc_load, spatial_test1 as spatial_test1, spatial_test2 as spatial_test2
 from ._tendons import (
     AbstractRouting as AbstractRouting,
     FunctionRouting as FunctionRouting,

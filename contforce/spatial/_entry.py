@@ -59,16 +59,22 @@ def _build(values):
 
 
 def _sigmas(v, model):
-    """σ per tangent component of the tip-pose measurement [p; φ; tensions] (SI)."""
-    return np.array([v["position_sigma_mm"] * 1e-3] * 3 + [math.radians(v["orientation_sigma_deg"])] * 3
-                    + [v["tension_sigma_N"]] * model.num_actuators)
+    """σ per tangent component of the measurement (SI): the tip-pose sensor's
+    [p; φ; tensions], or the shape sensor's [p_1 … p_K; (φ); tensions]."""
+    if model.sensor == "tip-pose":
+        points = [v["position_sigma_mm"] * 1e-3] * 3
+    else:
+        points = [v["shape_sigma_mm"] * 1e-3] * (3 * len(model.sensor_at))
+    angles = [math.radians(v["orientation_sigma_deg"])] * 3 if model.sensor_orientation else []
+    return np.array(points + angles + [v["tension_sigma_N"]] * model.num_actuators)
 
 
 def _scenarios():
-    from ._scenarios import spatial_test1, spatial_test2
+    from ._scenarios import disc_load, spatial_test1, spatial_test2
 
     return {"spatial-test1": lambda model: spatial_test1(),
-            "spatial-test2": lambda model: spatial_test2(model)}
+            "spatial-test2": lambda model: spatial_test2(model),
+            "disc-load": lambda model: disc_load(model)}
 
 
 def spatial_entry() -> ModelEntry:
@@ -89,6 +95,10 @@ def spatial_entry() -> ModelEntry:
         "kink_forces": (bool, "the push of continuing tendons where another ends"),
         "load": (str, "what the filters estimate: force (tip, 3), wrench (tip, 6) or point (at load_at, 3)"),
         "load_at": (float, "arc length of the point force when load = \"point\" (m)"),
+        "load_direction": (list, "a known world direction of the force: the filters estimate its magnitude"),
+        "sensor": (str, "tip-pose (the tip position and orientation) or shape (backbone positions)"),
+        "sensor_at": (list, "shape sensor: arc lengths of the measured points (m); default ten discs L/10 ... L"),
+        "sensor_orientation": (bool, "also measure the tip orientation (default: tip-pose yes, shape no)"),
     })
     keys["tendons"] = (Tables, None, ("tendon tables, e.g. [{ kind = \"straight\", offset = [0.008, 0.0], end = 0.242 }, "
                                     "{ kind = \"helical\", offset = 0.008, phase_deg = 0, rate = 10 }]; default four "
@@ -97,6 +107,7 @@ def spatial_entry() -> ModelEntry:
         name="spatial", build=_build, keys=keys,
         sensor_keys={
             "position_sigma_mm": (float, 1.0, "tip-position sensor σ per axis (mm)"),
+            "shape_sigma_mm": (float, 0.5, "shape sensor: σ per axis of each backbone point (mm)"),
             "orientation_sigma_deg": (float, 1.0, "tip-orientation sensor σ per axis (deg, world rotation vector)"),
             "tension_sigma_N": (float, 0.125, "tension sensor σ per tendon (N)"),
         },

@@ -16,7 +16,7 @@ from jaxtyping import Array, ArrayLike, Float
 from .._model import AbstractForceModel, Linearization, Prediction
 from .._spaces import SO3, Euclidean, ProductSpace
 from . import _rod
-from ._rod import Loads, RodData, SpatialRodSolution, SpatialSolver
+from ._rod import Loads, RodData, SpatialRodSolution, SpatialSolver, vee
 from ._tendons import Tendon, _concrete
 
 DEFAULT_LENGTH = 0.242  # m, the paper's backbone
@@ -25,6 +25,8 @@ DEFAULT_YOUNGS_MODULUS = 210e9  # Pa
 DEFAULT_POISSON_RATIO = 0.3
 DEFAULT_OFFSET = 0.008  # m
 LOADS = ("force", "wrench", "point")
+SENSORS = ("tip-pose", "shape")
+DEFAULT_DISCS = 10
 
 _WHERE = "SpatialTendonRobot"
 
@@ -107,13 +109,27 @@ class SpatialTendonRobot(AbstractForceModel):
         model does.
     - `load`: the load the force-sensing layer estimates (`cf.AbstractForceModel`):
         `"force"` (tip force, 3; default), `"wrench"` (tip force and moment, 6) or
-        `"point"` (a point force at arc length `load_at`, 3).
+        `"point"` (a point force at arc length `load_at`, 3). `load_at` may also be a
+        tuple of candidate arc lengths (the discs a load may hang from): the force then
+        acts at `load_at[load_index]`, and models differing only in the (traced)
+        `load_index` share one compiled program (`point_load_candidates`).
+    - `load_direction` (3,): a known world direction of the force (`"force"` or
+        `"point"`): the load is then its magnitude alone (1 component, N).
+    - `sensor`: what is measured besides the tensions: `"tip-pose"` (default; the tip
+        position and orientation) or `"shape"` (backbone positions at the arc lengths
+        `sensor_at`, default the ten discs at L/10, 2L/10, …, L; with the tip
+        orientation when `sensor_orientation`, default False). `sensor_orientation=False`
+        with the tip-pose sensor measures the tip position alone; `sensor_at=()` with
+        `sensor_orientation=True` the orientation alone.
     - `solver`: the `SpatialSolver`.
 
-    As a force-sensing model its output is the tip pose on $\mathbb R^3 \times SO(3)$
-    (stored as position and a wxyz quaternion; tangent $[\delta p; \delta\phi]$ with
-    $\delta R = \delta\phi^\wedge R$). Every array field may be traced (gradients with
-    respect to the robot's parameters); the tendons' end points are static.
+    As a force-sensing model its output is what the sensor measures: for the tip-pose
+    sensor the tip pose on $\mathbb R^3 \times SO(3)$ (stored as position and a wxyz
+    quaternion; tangent $[\delta p; \delta\phi]$ with $\delta R = \delta\phi^\wedge
+    R$); for the shape sensor the K positions (3K), then the tip orientation if
+    measured. Every array field may be traced (gradients with respect to the robot's
+    parameters); the tendons' end points, the load's and the sensor's arc lengths are
+    static.
     """
 
     length: Float[Array, ""]
@@ -131,7 +147,12 @@ class SpatialTendonRobot(AbstractForceModel):
     kirchhoff: bool = eqx.field(static=True)
     kink_forces: bool = eqx.field(static=True)
     load: str = eqx.field(static=True)
-    load_at: float | None = eqx.field(static=True)
+    load_at: float | tuple[float, ...] | None = eqx.field(static=True)
+    load_index: Array
+    load_direction: Float[Array, "3"] | None
+    sensor: str = eqx.field(static=True)
+    sensor_at: tuple[float, ...] | None = eqx.field(static=True)
+    sensor_orientation: bool = eqx.field(static=True)
     length_hint: float = eqx.field(static=True)
     solver: SpatialSolver
 
@@ -154,7 +175,11 @@ class SpatialTendonRobot(AbstractForceModel):
         distributed_force: ArrayLike = (0.0, 0.0, 0.0),
         kink_forces: bool = True,
         load: str = "force",
-        load_at: float | None = None,
+        load_at: float | Sequence[float] | None = None,
+        load_direction: ArrayLike | None = None,
+        sensor: str = "tip-pose",
+        sensor_at: Sequence[float] | None = None,
+        sensor_orientation: bool | None = None,
         solver: SpatialSolver | None = None,
     ):
         if solver is not None and not isinstance(solver, SpatialSolver):
@@ -225,29 +250,23 @@ class SpatialTendonRobot(AbstractForceModel):
                 raise TypeError(f"{_WHERE}: tendons[{k}] must be a cf.Tendon, got {type(t).__name__}")
         self.tendons = tendons
         positions = [t.end for t in tendons if t.end is not None]
-        if load not in LOADS:
-            raise ValueError(f"{_WHERE}: load must be one of {LOADS}, got {load!r}")
-        if (load == "point") != (load_at is not None):
-            raise ValueError(f"{_WHERE}: load_at (m) is given exactly when load='point'")
-        if load_at is not None:
-            load_at = float(load_at)
-            if not math.isfinite(load_at) or load_at <= 0:
-                raise ValueError(f"{_WHERE}: load_at must be a positive arc length (m), got {load_at!r}")
-            positions.append(load_at)
         if concrete_length is not None:
             L = float(concrete_length)
             for k, t in enumerate(tendons):
                 if t.end is not None and t.end > L * (1 + 1e-12):
                     raise ValueError(f"{_WHERE}: tendons[{k}].end = {t.end} m lies beyond the length {L} m")
-            if load_at is not None and load_at > L * (1 + 1e-12):
-                raise ValueError(f"{_WHERE}: load_at = {load_at} m lies beyond the length {L} m")
             self.length_hint = L
-        else:
+        else:  # a traced length: the furthest static position stands in for it
+            if load_at is not None:
+                positions.extend(np.atleast_1d(np.asarray(load_at, dtype=float)).tolist())
+            positions.extend(sensor_at or ())
             self.length_hint = max(positions, default=1.0)
         self.kirchhoff = bool(kirchhoff)
         self.kink_forces = bool(kink_forces)
-        self.load = load
-        self.load_at = load_at
+        self.load, self.load_at, self.load_direction = _check_load(self, load, load_at, load_direction)
+        self.load_index = jnp.asarray(0)
+        self.sensor, self.sensor_at, self.sensor_orientation = _check_sensor(
+            self, sensor, sensor_at, sensor_orientation)
 
     # ----------------------------------------------------------------------------------
     # Internals
@@ -346,22 +365,45 @@ class SpatialTendonRobot(AbstractForceModel):
         _, _, J, C, _ = self.tip_pose_and_jacobians(tensions, force, moment, load=load, throw=throw)
         return J, C
 
-    def estimating(self, load: str, load_at: float | None = None) -> SpatialTendonRobot:
+    def estimating(self, load: str, load_at: float | Sequence[float] | None = None, *,
+                   direction: ArrayLike | None = None, index: ArrayLike = 0) -> SpatialTendonRobot:
         """This robot as a force-sensing model of another `load` ("force", "wrench", or
-        "point" at `load_at`): the same robot, the filters estimating something else."""
-        if load not in LOADS:
-            raise ValueError(f"{_WHERE}: load must be one of {LOADS}, got {load!r}")
-        if (load == "point") != (load_at is not None):
-            raise ValueError(f"{_WHERE}: load_at (m) is given exactly when load='point'")
-        if load == self.load and load_at == self.load_at:
-            return self
-        if load_at is not None:
-            load_at = self._check_position("load_at", load_at)
+        "point" at `load_at`; with a known world `direction`, its magnitude alone; with
+        candidate arc lengths `load_at`, the one at `index`): the same robot and
+        sensor, the filters estimating something else."""
+        load, load_at, direction = _check_load(self, load, load_at, direction)
+        return self._replace(load=load, load_at=load_at, load_direction=direction,
+                             load_index=jnp.asarray(index))
+
+    def point_load_candidates(self, at: Sequence[float] | None = None, *,
+                              direction: ArrayLike | None = None) -> list[SpatialTendonRobot]:
+        """One model per candidate arc length of a point force (default the discs 3…10
+        of ten, SPATIAL.md's disc load), all of one structure (they differ only in the
+        traced `load_index`), so `cf.compare_models` runs them as one vmapped program."""
+        if at is None:
+            at = self.disc_positions()[2:]
+        at = tuple(at)
+        return [self.estimating("point", at, direction=direction, index=k) for k in range(len(at))]
+
+    def disc_positions(self, num_discs: int = DEFAULT_DISCS) -> tuple[float, ...]:
+        """Arc lengths k L / num_discs, k = 1…num_discs (m): evenly spaced discs, the
+        last at the tip."""
+        if int(num_discs) < 1:
+            raise ValueError(f"{_WHERE}: num_discs must be >= 1, got {num_discs!r}")
+        L = self.length_hint
+        return tuple(L * (k + 1) / num_discs for k in range(int(num_discs)))
+
+    def measuring(self, sensor: str = "tip-pose", at: Sequence[float] | None = None,
+                  orientation: bool | None = None) -> SpatialTendonRobot:
+        """This robot with another sensor (see the class docstring): the same robot and
+        load, the measurement model changed."""
+        sensor, at, orientation = _check_sensor(self, sensor, at, orientation)
+        return self._replace(sensor=sensor, sensor_at=at, sensor_orientation=orientation)
+
+    def _replace(self, **changes) -> SpatialTendonRobot:
         new = object.__new__(type(self))
         for f in dataclasses.fields(self):
-            object.__setattr__(new, f.name, getattr(self, f.name))
-        object.__setattr__(new, "load", load)
-        object.__setattr__(new, "load_at", load_at)
+            object.__setattr__(new, f.name, changes.get(f.name, getattr(self, f.name)))
         return new
 
     # ----------------------------------------------------------------------------------
@@ -373,10 +415,14 @@ class SpatialTendonRobot(AbstractForceModel):
 
     @property
     def load_dim(self) -> int:
+        if self.load_direction is not None:
+            return 1
         return 6 if self.load == "wrench" else 3
 
     @property
     def load_names(self) -> tuple[str, ...]:
+        if self.load_direction is not None:
+            return ("F",)
         names = ("Fx", "Fy", "Fz")
         return names + ("Mx", "My", "Mz") if self.load == "wrench" else names
 
@@ -386,29 +432,93 @@ class SpatialTendonRobot(AbstractForceModel):
 
     @property
     def output_space(self) -> ProductSpace:
-        return ProductSpace(Euclidean(("x", "y", "z")), SO3())
+        if self.sensor == "tip-pose":
+            position = Euclidean(("x", "y", "z"))
+            return ProductSpace(position, SO3()) if self.sensor_orientation else ProductSpace(position)
+        names = tuple(f"{a}{k + 1}" for k in range(len(self.sensor_at)) for a in "xyz")
+        parts = [Euclidean(names)] if names else []
+        return ProductSpace(*parts, SO3()) if self.sensor_orientation else ProductSpace(*parts)
 
     def loads_of(self, load_vector):
         """`(force, moment, point_forces)` of the estimated load vector."""
         zero = jnp.zeros(3, dtype=load_vector.dtype)
+        if self.load_direction is not None:
+            load_vector = load_vector[0] * self.load_direction.astype(load_vector.dtype)
         if self.load == "wrench":
             return load_vector[:3], load_vector[3:], ()
         if self.load == "point":
+            if isinstance(self.load_at, tuple):
+                return zero, zero, tuple((s, jnp.where(self.load_index == k, load_vector, zero))
+                                         for k, s in enumerate(self.load_at))
             return zero, zero, ((self.load_at, load_vector),)
         return load_vector, zero, ()
 
     def predict(self, actuation, load) -> Prediction:
-        """The tip pose `[p, q_wxyz]` and the solve's result, never raising."""
+        """What the sensor measures (see `output_space`) and the solve's result, never
+        raising."""
         force, moment, points = self.loads_of(jnp.asarray(load, dtype=float))
-        sol = self.solve(actuation, force, moment, point_forces=points)
-        return Prediction(_pose_value(sol.position, sol.rotation), sol.result)
+        sol = self.solve(actuation, force, moment, point_forces=points, sample_at=self._samples())
+        return Prediction(self._output_value(sol.position, sol.positions, sol.rotation), sol.result)
 
     def linearize(self, actuation, load) -> Linearization:
-        """The tip pose, J and C from one forward-mode pass, never raising."""
+        """The sensor's output, J and C from one forward-mode pass, never raising."""
         actuation = jnp.asarray(actuation, dtype=float)
         load = jnp.asarray(load, dtype=float)
-        p, R, J, C, sol = _pose_jacobians(self, actuation, load, jnp.zeros(3, load.dtype), False)
-        return Linearization(_pose_value(p, R), J, C, sol.result)
+        if self.sensor == "tip-pose" and self.sensor_orientation:
+            p, R, J, C, sol = _pose_jacobians(self, actuation, load, jnp.zeros(3, load.dtype), False)
+            return Linearization(_pose_value(p, R), J, C, sol.result)
+        value, J, C, result = _sensor_jacobians(self, actuation, load)
+        return Linearization(value, J, C, result)
+
+    def _samples(self):
+        return self.sensor_at if self.sensor == "shape" and self.sensor_at else None
+
+    def _output_value(self, position, positions, rotation):
+        parts = [position] if self.sensor == "tip-pose" else ([positions.reshape(-1)] if self.sensor_at else [])
+        if self.sensor_orientation:
+            parts.append(jaxlie.SO3.from_matrix(rotation).wxyz)
+        return jnp.concatenate(parts)
+
+
+def _check_load(robot, load, load_at, direction):
+    if load not in LOADS:
+        raise ValueError(f"{_WHERE}: load must be one of {LOADS}, got {load!r}")
+    if (load == "point") != (load_at is not None):
+        raise ValueError(f"{_WHERE}: load_at (m) is given exactly when load='point'")
+    if load_at is not None:
+        if isinstance(load_at, (list, tuple, np.ndarray)):
+            load_at = tuple(robot._check_position("load_at", s) for s in load_at)
+            if not load_at:
+                raise ValueError(f"{_WHERE}: load_at must list at least one candidate arc length")
+        else:
+            load_at = robot._check_position("load_at", load_at)
+    if direction is not None:
+        if load == "wrench":
+            raise ValueError(f"{_WHERE}: a load direction applies to a force (load='force' or 'point'), not a wrench")
+        direction = jnp.asarray(direction, dtype=float)
+        if direction.shape != (3,):
+            raise ValueError(f"{_WHERE}: load_direction must have shape (3,) (world), got shape {direction.shape}")
+        arr = _concrete(direction)
+        if arr is not None:
+            norm = float(np.linalg.norm(arr))
+            if not math.isfinite(norm) or norm == 0:
+                raise ValueError(f"{_WHERE}: load_direction must be a finite non-zero vector, got {arr.tolist()}")
+        direction = direction / jnp.linalg.norm(direction)
+    return load, load_at, direction
+
+
+def _check_sensor(robot, sensor, at, orientation):
+    if sensor not in SENSORS:
+        raise ValueError(f"{_WHERE}: sensor must be one of {SENSORS}, got {sensor!r}")
+    if sensor == "tip-pose":
+        if at is not None:
+            raise ValueError(f"{_WHERE}: sensor_at is for sensor='shape' (the tip-pose sensor measures the tip)")
+        return sensor, None, True if orientation is None else bool(orientation)
+    at = robot.disc_positions() if at is None else tuple(robot._check_position("sensor_at", s) for s in at)
+    orientation = False if orientation is None else bool(orientation)
+    if not at and not orientation:
+        raise ValueError(f"{_WHERE}: the shape sensor must measure some positions (sensor_at) or the orientation")
+    return sensor, at, orientation
 
 
 def _pose_value(p, R):
@@ -471,3 +581,27 @@ def _pose_jacobians(robot, tensions, load, extra_moment, throw):
     ((dp_t, dp_f), (dR_t, dR_f)), sol = jax.jacfwd(pose, argnums=(0, 1), has_aux=True)(tensions, load)
     p, R = sol.position, sol.rotation
     return p, R, _rod.pose_tangent(p, R, dp_t, dR_t), _rod.pose_tangent(p, R, dp_f, dR_f), sol
+
+
+@eqx.filter_jit
+def _sensor_jacobians(robot, tensions, load):
+    """The sensor's output and its tangent-space Jacobians (positions, then the tip
+    orientation's δφ) from one `jax.jacfwd` pass."""
+
+    def out(t, f):
+        force, moment, points = robot.loads_of(f)
+        sol = robot.solve(t, force, moment, point_forces=points, sample_at=robot._samples())
+        pts = sol.position if robot.sensor == "tip-pose" else (
+            sol.positions.reshape(-1) if robot.sensor_at else jnp.zeros(0, t.dtype))
+        return (pts, sol.rotation), sol
+
+    ((dp_t, dp_f), (dR_t, dR_f)), sol = jax.jacfwd(out, argnums=(0, 1), has_aux=True)(tensions, load)
+
+    def tangent(dp, dR):
+        if not robot.sensor_orientation:
+            return dp
+        dphi = jax.vmap(lambda W: vee(W @ sol.rotation.T), in_axes=2, out_axes=1)(dR)
+        return jnp.concatenate([dp, dphi], axis=0)
+
+    value = robot._output_value(sol.position, sol.positions, sol.rotation)
+    return value, tangent(dp_t, dR_t), tangent(dp_f, dR_f), sol.result

@@ -403,7 +403,10 @@ def _jump(state, s, rod, tensions, cut: Cut, point_world, moment_world, kink: bo
     if moment_world is not None:
         dm = dm + R.T @ moment_world
     w1 = jnp.concatenate([n_b - dn, m_b - dm])
-    if kink and cut.continuing and iterations > 0 and not cut.tip:
+    # A Kirchhoff rod's strains jump only with its moment: a point force alone leaves the
+    # continuing tendons' directions (and so their kink forces) unchanged.
+    strains_jump = cut.ending or moment_world is not None or not rod.kirchhoff
+    if kink and cut.continuing and iterations > 0 and not cut.tip and strains_jump:
         before = [_tendon_direction(rod, i, s, u, v) for i in cut.continuing]
 
         def g(w):
@@ -431,6 +434,26 @@ class Loads(NamedTuple):
     distributed: Array  # (3,) force per unit length, world (gravity included)
 
 
+def _groups(pieces: tuple[Piece, ...]) -> list[tuple[Piece, ...]]:
+    """Runs of consecutive pieces that one `lax.scan` can integrate: the same steps
+    and active tendons, each ending at a cut that only applies point loads or takes
+    samples (no tendon ends there, not the tip). A load or sensor at every disc then
+    costs one traced piece, not one per disc (the compile time)."""
+
+    def simple(piece):
+        return not piece.cut.ending and not piece.cut.tip
+
+    groups: list[list[Piece]] = []
+    for piece in pieces:
+        last = groups[-1] if groups else None
+        if (last is not None and simple(last[-1]) and simple(piece) and piece.steps == last[-1].steps
+                and piece.active == last[-1].active):
+            last.append(piece)
+        else:
+            groups.append([piece])
+    return [tuple(g) for g in groups]
+
+
 def _integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loads,
                pieces: tuple[Piece, ...], solver: SpatialSolver, kink: bool):
     """Integrate from the base wrench `x0`; returns `(residual, p, R, ok, samples)`."""
@@ -438,7 +461,33 @@ def _integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loa
     state = (jnp.zeros(3, dtype), jnp.eye(3, dtype=dtype), x0[:3], x0[3:])
     ok = jnp.array(True)
     samples = {}
-    for piece in pieces:
+
+    def point_at(cut):
+        return sum(loads.point_forces[j] for j in cut.loads) if cut.loads else None
+
+    for group in _groups(pieces):
+        if len(group) > 1:  # a run of uniform pieces: one scan, a point force (maybe 0) at each cut
+            template = group[0]
+            starts = jnp.asarray([q.start for q in group], dtype)
+            stops = jnp.asarray([q.end for q in group], dtype)
+            zero = jnp.zeros(3, dtype)
+            points = jnp.stack([zero if point_at(q.cut) is None else point_at(q.cut) for q in group])
+
+            def body(carry, xs, template=template):
+                state, ok = carry
+                s0, stop, point = xs
+                args = (stop - s0, s0, rod, tensions, loads.distributed, template.active)
+                state, piece_ok = _integrate_piece(solver.ode_solver, template.steps, state, args)
+                sample = (state[0], state[1])
+                state = _jump(state, stop, rod, tensions, template.cut, point, None, kink, solver.kink_iterations)
+                return (state, ok & piece_ok), sample
+
+            (state, ok), (ps, Rs) = jax.lax.scan(body, (state, ok), (starts, stops, points))
+            for k, q in enumerate(group):
+                for j in q.cut.samples:
+                    samples[j] = (ps[k], Rs[k])
+            continue
+        piece = group[0]
         s0 = jnp.asarray(piece.start, dtype)
         stop = robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
         args = (stop - s0, s0, rod, tensions, loads.distributed, piece.active)
@@ -447,9 +496,7 @@ def _integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loa
         cut = piece.cut
         for j in cut.samples:
             samples[j] = (state[0], state[1])
-        point = None
-        if cut.loads:
-            point = sum(loads.point_forces[j] for j in cut.loads)
+        point = point_at(cut)
         moment = None
         if cut.tip:
             point = loads.force if point is None else point + loads.force

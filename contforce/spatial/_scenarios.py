@@ -51,3 +51,29 @@ def spatial_test2(
     magnitude = np.minimum((np.arange(num_steps) + 1) * increment, maximum) * MN
     tau = np.tile(tensions, (num_steps, 1))
     return Scenario(jnp.asarray(tau), jnp.asarray(magnitude[:, None] * tangent), name="spatial-test2")
+
+
+#: Standard gravity (m/s²), for the disc-load weight.
+GRAVITY = 9.81
+
+
+def disc_load(
+    model=None,
+    num_steps: int = 20,
+    tensions: Sequence[float] = (1.0, 0.3, 0.2, 0.3),
+    mass: float = 0.005,
+) -> Scenario:
+    """The disc load of SPATIAL.md, a hanging weight: the tensions fixed; a `mass` (kg;
+    5 g, 49 mN) hangs from a disc, so the load is its weight along world −x at every
+    step. Where it hangs is the `model`'s: a point load (`load="point"`, `load_at` a
+    disc, or a candidate of `point_load_candidates`); the load vector is the weight
+    (N, 3 components) or, for a model with a known `load_direction`, its magnitude."""
+    weight = mass * GRAVITY
+    d = 3 if model is None else model.load_dim
+    if d == 1:
+        load = np.array([weight])
+    else:
+        load = np.zeros(d)
+        load[0] = -weight
+    tau = np.tile(np.asarray(tensions, dtype=float), (num_steps, 1))
+    return Scenario(jnp.asarray(tau), jnp.asarray(np.tile(load, (num_steps, 1))), name="disc-load")
