@@ -211,7 +211,7 @@ candidates = robot.point_load_candidates(direction=[-1.0, 0.0, 0.0])   # discs 3
 scenario = cf.disc_load(candidates[0])
 tensions = scenario.tau[0]
 weight = float(scenario.F[0, 0])
-Q = np.diag(np.r_[np.full(30, 0.5e-3), np.full(4, 0.125)] ** 2)
+Q = np.diag(np.r_[np.full(3 * len(discs), 0.5e-3), np.full(robot.num_tendons, 0.125)] ** 2)  # SPATIAL.md section 7
 print(f"{len(candidates)} candidate discs at s = {np.round(np.asarray(discs[2:]) * 1e3, 1)} mm; "
       f"the weight {weight * 1e3:.2f} N·1e-3; measurement: {robot.measurement_space.dim} numbers")""",
     """md:## The weight at disc 8, in 3-D
