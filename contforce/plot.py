@@ -216,7 +216,15 @@ def figure_3d(figsize=(5.5, 5.0)):
         return fig, fig.add_subplot(projection="3d")
 
 
-def plot_spatial_robot(ax, robot, tensions, force=None, moment=None, *, point_forces=(), num_points: int = 48,
+def spatial_samples(robot, num_points: int = 32, discs: Sequence[float] = ()) -> tuple[float, ...]:
+    """The arc lengths at which `plot_spatial_robot` samples the backbone (the same
+    static tuple, so a `robot.backbone(..., at=spatial_samples(...))` call shares its
+    compiled solve)."""
+    L = robot.length_hint
+    return tuple(sorted({*(float(s) for s in np.linspace(L / num_points, L, num_points)), *map(float, discs)}))
+
+
+def plot_spatial_robot(ax, robot, tensions, force=None, moment=None, *, point_forces=(), num_points: int = 32,
                        tendons: bool = True, discs: Sequence[float] = (), color=ROBOT_COLOR, label=None):
     """Draw a `cf.SpatialTendonRobot`'s backbone at (tensions, tip force, tip moment,
     `point_forces`) in mm on a 3-D Axes, with its tendons (each its routing r(s) carried
@@ -225,8 +233,7 @@ def plot_spatial_robot(ax, robot, tensions, force=None, moment=None, *, point_fo
     import jax.numpy as jnp
 
     L = robot.length_hint
-    # one solve: the drawing's samples and the discs together
-    at = tuple(sorted({*(float(s) for s in np.linspace(L / num_points, L, num_points)), *map(float, discs)}))
+    at = spatial_samples(robot, num_points, discs)  # one solve: the drawing's samples and the discs together
     pts, Rs = robot.backbone(jnp.asarray(tensions, dtype=float), force, moment, at=at, point_forces=point_forces)
     pts = np.vstack([np.zeros(3), np.asarray(pts)])
     Rs = np.concatenate([np.eye(3)[None], np.asarray(Rs)])

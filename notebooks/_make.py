@@ -229,9 +229,11 @@ print("3-sigma of the force bound along its principal axes (mN):",
       np.round(3 * np.sqrt(np.linalg.eigvalsh(np.asarray(bound))) * 1e3, 2))
 fig, ax = cfp.figure_3d()
 cfp.plot_spatial_robot(ax, robot, tensions, point_forces=[(discs[7], P)], discs=discs, label="weight at disc 8")
-pts, _ = robot.backbone(tensions, point_forces=[(discs[7], P)], at=(discs[7],))
-cfp.plot_force_arrow_3d(ax, pts[0], P, label="weight")
-cfp.plot_force_ellipsoid(ax, bound, np.asarray(pts[0]) + np.asarray(P), k=3)
+samples = cfp.spatial_samples(robot, discs=discs)    # the drawing's arc lengths: its solve, compiled once
+pts, _ = robot.backbone(tensions, point_forces=[(discs[7], P)], at=samples)
+at8_point = pts[samples.index(float(discs[7]))]
+cfp.plot_force_arrow_3d(ax, at8_point, P, label="weight")
+cfp.plot_force_ellipsoid(ax, bound, np.asarray(at8_point) + np.asarray(P), k=3)
 ax.legend(fontsize=7);""",
     """md:## Direction known: the evidence picks the disc
 

@@ -161,3 +161,51 @@ def test_sensors_command_writes_the_study(tmp_path, run_cli):
     status, _, err = run_cli("sensors", bad, "--out", tmp_path / "o")
     assert status == 2 and "target_force_sigma_mN" in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_sensors_command_studies_the_spatial_robot(tmp_path, run_cli):
+    """`contforce sensors` on `[robot] model = "spatial"`: one row per measured
+    component (the tip pose's position and rotation vector, the four tensions), the
+    worst-direction σ at the configuration against the joint-information inverse in
+    NumPy from the robot's own J and C, the workspace map over the two chosen
+    tendons with the others held, and the spatial-only validation."""
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('[robot]\nmodel = "spatial"\n[sensors]\nmc_trials = 0\ngrid_points = 2\nmeasurements = 1\n'
+                   "tension_N = [1.0, 0.3, 0.2, 0.3]\ngrid_actuators = [1, 3]\ngrid_tension1_N = [0.5, 1.0]\n"
+                   "grid_tension2_N = [0.2, 0.6]\nallocation_tension_N = [[1.0, 0.3, 0.2, 0.3]]\n")
+    out = tmp_path / "study"
+    status, stdout, err = run_cli("sensors", cfg, "--out", out)
+    assert status == 0, err
+    with open(out / "sensitivities.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["sensor"] for r in rows] == ["x", "y", "z", "phi_x", "phi_y", "phi_z", "T1", "T2", "T3", "T4"]
+    assert [r["unit"] for r in rows] == ["mm"] * 3 + ["deg"] * 3 + ["N"] * 4
+    assert sum(float(r["bound_elasticity"]) for r in rows) == pytest.approx(1.0, abs=1e-9)
+    robot = cf.SpatialTendonRobot()
+    tau = jnp.array([1.0, 0.3, 0.2, 0.3])
+    J, C = (np.asarray(a) for a in robot.jacobians(tau, jnp.zeros(3)))
+    sig = np.r_[[1e-3] * 3, [math.radians(1.0)] * 3, [0.125] * 4]
+    A = np.block([[J, C], [np.eye(4), np.zeros((4, 3))]])
+    B = np.linalg.inv(A.T @ np.diag(1 / sig**2) @ A)[4:, 4:]
+    vals = np.linalg.eigvalsh(B)
+    with open(out / "directions.csv") as f:
+        dirs = {r["kind"]: r for r in csv.DictReader(f)}
+    assert list(dirs) == ["bound_best", "bound_2", "bound_worst", "compliance_max", "compliance_2", "compliance_min"]
+    assert float(dirs["bound_worst"]["sigma_or_singular_value"]) == pytest.approx(math.sqrt(vals[-1]) * 1e3, rel=1e-7)
+    assert float(dirs["bound_best"]["sigma_or_singular_value"]) == pytest.approx(math.sqrt(vals[0]) * 1e3, rel=1e-7)
+    assert f"{math.sqrt(vals[-1]) * 1e3:.2f} mN" in stdout
+    with open(out / "bound_map.csv") as f:
+        grid = list(csv.DictReader(f))
+    assert [(float(r["T1_N"]), float(r["T3_N"])) for r in grid] == [(0.5, 0.2), (1.0, 0.2), (0.5, 0.6), (1.0, 0.6)]
+    assert {"worst_direction_Fz", "required_position_sigma_mm", "required_orientation_sigma_deg"} <= set(grid[0])
+    for name in ("bound_map.png", "sensitivities.png", "directions.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    for text, key in [('[robot]\nmodel = "spatial"\nload = "wrench"\n', "robot.load"),
+                      ('[robot]\nmodel = "spatial"\n[sensors]\ngrid_actuators = [1, 5]\n', "sensors.grid_actuators"),
+                      ('[robot]\nmodel = "spatial"\n[sensors]\ntau_mNm = [1.0, 2.0]\n', "tau_mNm"),
+                      ('[robot]\nmodel = "spatial"\n[sensors]\nmc_scenario = "test2"\n', "sensors.mc_scenario")]:
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        status, _, err = run_cli("sensors", bad, "--out", tmp_path / "o")
+        assert status == 2 and key in err and err.count("\n") == 1, err
+        assert not (tmp_path / "o").exists()

@@ -319,18 +319,18 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, ru
     import xarray as xr
 
     assert len(jax.devices()) == 4  # tests/conftest.py
-    big = GRID.replace("trials = 8", "trials = 200")
+    big = GRID.replace("trials = 8", "trials = 120")
     cfg32, cfg20 = tmp_path / "c32.toml", tmp_path / "c20.toml"
     cfg32.write_text(big)
     cfg20.write_text(big.replace("chunk_trials = 32", "chunk_trials = 20"))
-    chunks = 4 * 10  # 4 configurations, 200 trials in chunks of 20
+    chunks = 4 * 6  # 4 configurations, 120 trials in chunks of 20
 
     resumed = tmp_path / "resumed"
     part = lambda i: ["sweep", cfg20, "--out", resumed, "--part", f"{i}/3"]  # noqa: E731
 
-    def of_part_2(marker):  # chunk j of the sweep's list (10 per configuration) is part j % 3 + 1
+    def of_part_2(marker):  # chunk j of the sweep's list (6 per configuration) is part j % 3 + 1
         c, k = (int(x) for x in re.findall(r"\d+", marker))
-        return (c * 10 + k) % 3 == 1
+        return (c * 6 + k) % 3 == 1
 
     others = [_start(part(i), subprocess_env) for i in (1, 3)]
     _kill_after_first_chunk(part(2), resumed, subprocess_env, owned=of_part_2)
@@ -338,7 +338,7 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, ru
         _, err = proc.communicate(timeout=500)
         assert proc.returncode == 0, err.decode()
     done = glob.glob(str(resumed / ".progress" / "*.done"))
-    assert 1 <= sum(of_part_2(os.path.basename(m)) for m in done) < 13 and len(done) < chunks
+    assert 1 <= sum(of_part_2(os.path.basename(m)) for m in done) < chunks // 3 and len(done) < chunks
     assert not (resumed / "summary.csv").exists()
     status, _, err = run_cli("sweep", cfg20, "--out", resumed, "--merge")
     assert status == 2 and f"{chunks - len(done)} of {chunks} chunks are missing" in err

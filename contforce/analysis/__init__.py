@@ -29,6 +29,7 @@ from ._sensors import (
     required_pose_scale_map as required_pose_scale_map,
     sensable_directions as sensable_directions,
     sensor_cost as sensor_cost,
+    position_rows as position_rows,
     sensor_names as sensor_names,
     workspace_grid as workspace_grid,
     worst_force_sigma as worst_force_sigma,

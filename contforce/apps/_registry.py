@@ -43,6 +43,11 @@ class ModelEntry:
     - `process_key`: `(key, SI per unit, default, meaning)` of the case key that sets
       the filters' actuator random-walk σ per step (in the actuators' own units).
     - `scenarios`: built-in scenarios, `{name: (model) -> cf.Scenario}`.
+    - `study`: what `contforce sensors` needs beyond those: `actuation` (the
+      config's name, unit and SI factor of an actuator value, as in `tau_mNm`),
+      the defaults of the studied `configuration`, the two-actuator workspace
+      `grid` ranges and `grid_points`, the `allocation` configurations (config
+      units) and `mc_scenario`.
     """
 
     name: str
@@ -53,6 +58,7 @@ class ModelEntry:
     process_key: tuple[str, float, float, str] = (
         "process_tau_sigma_mNm", 1e-3, 0.5, "recursive/iterated/unscented: τ random-walk σ per step (mN m)")
     scenarios: Mapping[str, Callable[[Any], Any]] = dataclasses.field(default_factory=dict)
+    study: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
 
 MODELS: dict[str, ModelEntry] = {}
@@ -105,6 +111,9 @@ def _planar_entry() -> ModelEntry:
         },
         sensor_sigmas=sigmas,
         scenarios={"test1": lambda model: paper_test1(), "test2": lambda model: paper_test2()},
+        study=dict(actuation=("tau", "mNm", MNM), configuration=[12.0, 6.0], grid=([-15.0, 15.0], [-15.0, 15.0]),
+                   grid_points=31, allocation=[[12.0, 6.0], [6.0, 3.0], [-6.0, -3.0], [-12.0, -6.0]],
+                   mc_scenario="test2"),
     )
 
 

@@ -392,9 +392,17 @@ def _float0(xs):
 
 
 def _instantiate(tangent, primal):
-    """Replace symbolic-zero tangents with explicit zeros of the primal's shape."""
+    """Replace symbolic-zero tangents with explicit zeros of the primal's shape (float0
+    for an integer or boolean primal, such as a traced candidate index)."""
+
+    def zeros(p):
+        p = jnp.asarray(p)
+        if jnp.issubdtype(p.dtype, jnp.inexact):
+            return jnp.zeros_like(p)
+        return np.zeros(p.shape, dtype=jax.dtypes.float0)
+
     return jax.tree_util.tree_map(
-        lambda t, p: jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t,
+        lambda t, p: zeros(p) if isinstance(t, SymbolicZero) else t,
         tangent,
         primal,
         is_leaf=lambda t: isinstance(t, SymbolicZero),

@@ -52,6 +52,25 @@ class SelectionResult(eqx.Module):
     F_est: np.ndarray
 
 
+@eqx.filter_jit
+def _truth_of(model, scenario):
+    return true_measurements(model, scenario)
+
+
+@eqx.filter_jit
+def _batch(candidates, z_true, indices, noise, Q_sensor, Q_filter, num_average, seed, space, map_options):
+    """The trials `indices` (`noise` 1), or the noise-free measurements (`noise` 0):
+    one compiled program for both, and for every call with the same candidates'
+    structure and shapes."""
+
+    def one(i):
+        zs = z_true + noise * (trial_measurements(z_true, Q_sensor, num_average, seed, i, space) - z_true)
+        c = compare_models(candidates, zs, Q_filter, **map_options)
+        return c.posterior, c.estimates.F, c.estimates.ok, c.estimates.chi2
+
+    return jax.vmap(one)(indices)
+
+
 def selection_monte_carlo(
     candidates: Sequence,
     scenario: Scenario,
@@ -83,22 +102,8 @@ def selection_monte_carlo(
     Q_filter = Q_sensor / num_average
     space = candidates[0].measurement_space
 
-    @eqx.filter_jit
-    def truth_of(model):
-        return true_measurements(model, scenario)
-
-    @eqx.filter_jit
-    def batch(z_true, indices, noise):
-        """The trials `indices` (`noise` 1), or the noise-free measurements (0): one
-        compiled program for both."""
-
-        def one(i):
-            zs = z_true + noise * (trial_measurements(z_true, Q_sensor, num_average, seed, i, space) - z_true)
-            c = compare_models(candidates, zs, Q_filter, **map_options)
-            return c.posterior, c.estimates.F, c.estimates.ok, c.estimates.chi2
-
-        return jax.vmap(one)(indices)
-
+    run = lambda z_true, indices, noise: _batch(candidates, z_true, indices, noise, Q_sensor, Q_filter, num_average,
+                                                jnp.asarray(seed, dtype=jnp.uint32), space, map_options)
     N, B = int(num_trials), min(int(batch_size), int(num_trials))
     confusion = np.zeros((K, K), dtype=int)
     truth_posterior = np.zeros((K, N))
@@ -106,14 +111,14 @@ def selection_monte_carlo(
     separation = np.full((K, K), np.nan)
     F_est = np.full((K, N, candidates[0].load_dim), np.nan)
     for k in truths:
-        z_true, ok = truth_of(candidates[k])
+        z_true, ok = _truth_of(candidates[k], scenario)
         if not bool(np.all(ok)):
             raise ValueError(f"selection_monte_carlo: the model solve of candidate {k}'s truth failed")
-        delta = np.asarray(batch(z_true, jnp.zeros(B, dtype=int), 0.0)[3][0])
+        delta = np.asarray(run(z_true, jnp.zeros(B, dtype=int), jnp.asarray(0.0))[3][0])
         separation[k] = np.where(np.arange(K) == k, 0.0, delta)
         for start in range(0, N, B):
             idx = k * N + start + np.arange(B)  # the last batch padded, its extra trials dropped
-            post, F, ok, _ = (np.asarray(a) for a in batch(z_true, jnp.asarray(idx), 1.0))
+            post, F, ok, _ = (np.asarray(a) for a in run(z_true, jnp.asarray(idx), jnp.asarray(1.0)))
             keep = slice(0, min(B, N - start))
             post, F, ok = post[keep], F[keep], ok[keep]
             picked = np.argmax(post, axis=1)

@@ -115,4 +115,11 @@ def spatial_entry() -> ModelEntry:
         process_key=("process_tension_sigma_mN", MN, 30.0,
                      "recursive/iterated/unscented: tension random-walk σ per step (mN)"),
         scenarios=_scenarios(),
+        # spatial-test2's tensions; the workspace of tendons 1 and 2 (3 and 4 held);
+        # four configurations along spatial-test1; the Monte Carlo RMSE gradient is
+        # opt-in (forward mode through 100 filter steps of the rod: minutes per 8 trials)
+        study=dict(actuation=("tension", "N", 1.0), configuration=[1.5, 0.5, 0.2, 0.5],
+                   grid=([0.0, 2.5], [0.0, 2.5]), grid_points=21,
+                   allocation=[[1.5, 0.5, 0.0, 0.5], [1.0, 0.5, 0.5, 0.5], [0.5, 0.5, 1.0, 0.5], [0.0, 0.5, 1.5, 0.5]],
+                   mc_scenario="spatial-test2", mc_trials=0),
     )
