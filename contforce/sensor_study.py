@@ -1,12 +1,15 @@
 """`contforce sensors`: a sensor-accuracy study from a TOML config.
 
-    [robot]   as for `contforce sweep`
-    [sensors] the keys of `SENSOR_KEYS` below (every one documented in the README)
+    [robot]   as for `contforce sweep`, any registered model
+    [sensors] the keys of `study_keys(robot)` below (every one documented in the
+              README): named by the model's entry (its actuator key, its sensor σ
+              keys, its `study` defaults), so a new model needs no code here
 
 Writes to DIR: `sensitivities.csv` (which sensor improvement buys most: the bound's
 gradient and elasticity for every sensor, and a filter's Monte Carlo RMSE gradient
 through the filter and the solver), `bound_map.csv` (worst/best-direction force σ,
-the least observable direction and the required pose accuracy over a τ grid),
+the least observable direction and the required pose accuracy over a grid of
+two actuators),
 `allocation.csv` (the optimal split of the sensor budget), `directions.csv`, the
 resolved `config.json` and plots of each.
 """
@@ -156,6 +159,8 @@ def _csv(path: Path, header, rows) -> None:
 def _bound_rows(kind: str, d: int) -> list[str]:
     """Row names of `directions.csv` for d principal directions, smallest first."""
     first, last = ("best", "worst") if kind == "bound" else ("max", "min")
+    if d == 1:  # a force of known direction: one σ
+        return [kind]
     return [f"{kind}_{first}"] + [f"{kind}_{i + 1}" for i in range(1, d - 1)] + [f"{kind}_{last}"]
 
 
@@ -278,7 +283,8 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
 
     atomic_write(out / "config.json", json.dumps(config, indent=2) + "\n")
     labels = [f"{act_names[ia]} ({a_unit})", f"{act_names[ib]} ({a_unit})", 1 / a_si]
-    _plots(out, robot, tau, F, dirs, rows, (t1, t2), labels, bmap, rmap, alloc_rows, alloc, s, pose_keys)
+    _plots(out, robot, tau, F, dirs, rows, (t1, t2), labels, bmap, rmap, alloc_rows, alloc, s, pose_keys,
+           entry.study.get("draw"))
 
     echo(f"contforce sensors: robot at {pre} = {s[f'{pre}_{a_unit}']} {a_unit}, F = {s['force_mN']} mN, "
          f"{N} measurement(s) averaged")
@@ -312,7 +318,7 @@ def _display_unit(key: str) -> tuple[str, float]:
     return unit, 1.0 / si
 
 
-def _plots(out, robot, tau, F, dirs, rows, grid, labels, bmap, rmap, alloc_rows, alloc, s, pose_keys):
+def _plots(out, robot, tau, F, dirs, rows, grid, labels, bmap, rmap, alloc_rows, alloc, s, pose_keys, draw):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -375,51 +381,24 @@ def _plots(out, robot, tau, F, dirs, rows, grid, labels, bmap, rmap, alloc_rows,
         fig.savefig(out / "sensitivities.png")
         plt.close(fig)
 
-        _directions_plot(out, robot, tau, F, dirs)
+        _directions_plot(out, robot, tau, F, dirs, draw)
 
 
-def _directions_plot(out, robot, tau, F, dirs):
-    """The robot with the force bound's 1σ ellipse (2-D) or ellipsoid (3-D) at the
-    tip, its worst σ drawn as 20 mm: the short axes are the sensable directions."""
-    import jax.numpy as jnp
+def _directions_plot(out, robot, tau, F, dirs, draw):
+    """The force bound's 1σ ellipse (2-D) or ellipsoid (3-D) with its worst σ drawn
+    as 20 mm, on the robot where the model entry says how (`study["draw"]`), else
+    in force space: the short axes are the sensable directions."""
     import matplotlib.pyplot as plt
 
     from . import plot as cfp
-    from .mechanics import PlanarTendonRobot
-    from .spatial import SpatialTendonRobot
 
     V, sg = np.asarray(dirs.directions), np.asarray(dirs.sigma)
     B = V @ np.diag(sg**2) @ V.T
     worst_mN = max(float(sg[-1]) * 1e3, 1e-12)
     label = f"force bound 1σ (worst {worst_mN:.1f} mN = 20 mm)"
-    if isinstance(robot, PlanarTendonRobot):
-        fig, ax = plt.subplots(figsize=(5.5, 5), layout="constrained")
-        cfp.plot_robot(ax, robot, tau, F, label="backbone")
-        p = cfp.backbone(robot, tau, F)[-1]
-        k = 20.0 / worst_mN
-        cfp.plot_ellipse(ax, B * k**2, center=p, color=cfp.FORCE_COLOR, label=label)
-        ax.legend(loc="lower left")
-    elif isinstance(robot, SpatialTendonRobot):
-        fig, ax = cfp.figure_3d()
-        force, moment, points = robot.loads_of(jnp.asarray(F, dtype=float))
-        if points:  # the point force's arc length (of the candidates, the indexed one)
-            at = points[int(robot.load_index)][0] if isinstance(robot.load_at, tuple) else points[0][0]
-        else:
-            at = float(robot.length)
-        cfp.plot_spatial_robot(ax, robot, tau, force, moment, point_forces=points, discs=(at,), label="backbone")
-        samples = cfp.spatial_samples(robot, discs=(at,))  # the drawing's solve, compiled once
-        pts, _ = robot.backbone(tau, force, moment, point_forces=points, at=samples)
-        p = pts[samples.index(float(at)):]
-        scale = 20.0 / worst_mN
-        if len(sg) == 3:
-            cfp.plot_force_ellipsoid(ax, B, np.asarray(p[0]), k=1.0, force_scale=scale, label=label)
-        else:  # a force of known direction: ±σ along it
-            u = np.asarray(robot.load_direction) * sg[0]
-            for sign in (1, -1):
-                cfp.plot_force_arrow_3d(ax, p[0], sign * u, force_scale=scale, color=cfp.FORCE_COLOR,
-                                        label=label if sign > 0 else None)
-        ax.legend(loc="upper left", fontsize=7)
-    else:  # any other model: the ellipse of the bound in force space
+    if draw is not None:
+        fig, ax = draw(robot, tau, F, B, 20.0 / worst_mN, label)
+    else:
         fig, ax = plt.subplots(figsize=(5.5, 5), layout="constrained")
         if len(sg) >= 2:
             cfp.plot_ellipse(ax, B[:2, :2], color=cfp.FORCE_COLOR, label="force bound 1σ (mN)")

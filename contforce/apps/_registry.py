@@ -47,7 +47,8 @@ class ModelEntry:
       config's name, unit and SI factor of an actuator value, as in `tau_mNm`),
       the defaults of the studied `configuration`, the two-actuator workspace
       `grid` ranges and `grid_points`, the `allocation` configurations (config
-      units) and `mc_scenario`.
+      units), `mc_scenario`, `mc_trials` and `draw(model, τ, F, B, mm per mN,
+      label) -> (figure, axes)`, the robot with the force bound B at its load.
     """
 
     name: str
@@ -79,6 +80,21 @@ def signature_defaults(cls, meanings: Mapping[str, tuple[type, str]]) -> dict[st
         default = params[name].default
         out[name] = (kind, None if default is inspect.Parameter.empty else default, meaning)
     return out
+
+
+def _draw_planar_bound(robot, tau, F, B, scale, label):
+    """`contforce sensors`' directions picture: the backbone and the force bound B
+    (N²) as an ellipse at the tip, `scale` mm per mN."""
+    import matplotlib.pyplot as plt
+
+    from .. import plot as cfp
+
+    fig, ax = plt.subplots(figsize=(5.5, 5), layout="constrained")
+    cfp.plot_robot(ax, robot, tau, F, label="backbone")
+    p = cfp.backbone(robot, tau, F)[-1]
+    cfp.plot_ellipse(ax, np.asarray(B) * scale**2, center=p, color=cfp.FORCE_COLOR, label=label)
+    ax.legend(loc="lower left")
+    return fig, ax
 
 
 def _planar_entry() -> ModelEntry:
@@ -113,7 +129,7 @@ def _planar_entry() -> ModelEntry:
         scenarios={"test1": lambda model: paper_test1(), "test2": lambda model: paper_test2()},
         study=dict(actuation=("tau", "mNm", MNM), configuration=[12.0, 6.0], grid=([-15.0, 15.0], [-15.0, 15.0]),
                    grid_points=31, allocation=[[12.0, 6.0], [6.0, 3.0], [-6.0, -3.0], [-12.0, -6.0]],
-                   mc_scenario="test2"),
+                   mc_scenario="test2", draw=_draw_planar_bound),
     )
 
 

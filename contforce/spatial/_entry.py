@@ -69,6 +69,36 @@ def _sigmas(v, model):
     return np.array(points + angles + [v["tension_sigma_N"]] * model.num_actuators)
 
 
+def _draw_bound(robot, tau, F, B, scale, label):
+    """`contforce sensors`' directions picture: the backbone in 3-D and the force
+    bound B (N²) as an ellipsoid at the load (for a force of known direction, ±σ
+    along it), `scale` mm per mN."""
+    import jax.numpy as jnp
+
+    from .. import plot as cfp
+
+    fig, ax = cfp.figure_3d()
+    force, moment, points = robot.loads_of(jnp.asarray(F, dtype=float))
+    if points:  # the point force's arc length (of candidates, the indexed one)
+        at = points[int(robot.load_index)][0] if isinstance(robot.load_at, tuple) else points[0][0]
+    else:
+        at = float(robot.length)
+    cfp.plot_spatial_robot(ax, robot, tau, force, moment, point_forces=points, discs=(at,), label="backbone")
+    samples = cfp.spatial_samples(robot, discs=(at,))  # the drawing's solve, compiled once
+    pts, _ = robot.backbone(tau, force, moment, point_forces=points, at=samples)
+    p = pts[samples.index(float(at))]
+    B = np.asarray(B)
+    if B.shape == (3, 3):
+        cfp.plot_force_ellipsoid(ax, B, np.asarray(p), k=1.0, force_scale=scale, label=label)
+    else:
+        u = np.asarray(robot.load_direction) * np.sqrt(B[0, 0])
+        for sign in (1, -1):
+            cfp.plot_force_arrow_3d(ax, p, sign * u, force_scale=scale, color=cfp.FORCE_COLOR,
+                                    label=label if sign > 0 else None)
+    ax.legend(loc="upper left", fontsize=7)
+    return fig, ax
+
+
 def _scenarios():
     from ._scenarios import disc_load, spatial_test1, spatial_test2
 
@@ -121,5 +151,5 @@ def spatial_entry() -> ModelEntry:
         study=dict(actuation=("tension", "N", 1.0), configuration=[1.5, 0.5, 0.2, 0.5],
                    grid=([0.0, 2.5], [0.0, 2.5]), grid_points=21,
                    allocation=[[1.5, 0.5, 0.0, 0.5], [1.0, 0.5, 0.5, 0.5], [0.5, 0.5, 1.0, 0.5], [0.0, 0.5, 1.5, 0.5]],
-                   mc_scenario="spatial-test2", mc_trials=0),
+                   mc_scenario="spatial-test2", mc_trials=0, draw=_draw_bound),
     )
