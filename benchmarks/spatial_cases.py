@@ -1,6 +1,8 @@
 """The filters on the spatial robot (SPATIAL.md, section 7): final force RMSE against
 the trajectory Cramér–Rao bound, NEES, 3σ coverage, failures, batched throughput of
-the Monte Carlo, and the jitted single-step latency. Prints the README's tables.
+the Monte Carlo, and the jitted single-step latency (with the solver's default settings and with its
+real-time settings, `SpatialSolver(ode_solver=UnrolledRungeKutta(), jacobian_steps=3)`).
+Prints the README's tables.
 
 The tip-pose sensor of SPATIAL.md (1 mm, 1°, 0.125 N per tension), the default
 robot, `spatial-test1` (plain and mean of 10) and `spatial-test2` (plain and mean of
@@ -16,6 +18,7 @@ Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursiv
 import argparse
 import time
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -84,14 +87,22 @@ def main():
     z_true, _ = cf.true_measurements(robot, scenario)
     zs = cf.simulate_measurements(jax.random.key(0), z_true, Q, 1, robot.measurement_space)
     print()
-    print("| filter (spatial-test1, one measurement per call) | median ms | 90th percentile ms |")
-    print("|---|---|---|")
+    # The solver's default settings favour compile time (a Monte Carlo compiles once and
+    # runs a batch); a real-time loop compiles once and runs one step at a time, so it
+    # takes the stage-unrolled Runge-Kutta and Newton's slope from a 3-step integration
+    # (the root and the derivatives are unchanged).
+    realtime = eqx.tree_at(lambda r: r.solver, robot,
+                           cf.SpatialSolver(ode_solver=cf.UnrolledRungeKutta(), jacobian_steps=3))
+    print("| filter (spatial-test1, one measurement per call) | solver | median ms | 90th percentile ms |")
+    print("|---|---|---|---|")
     for key in chosen:
         label, make = makers[key]
-        times, _ = step_times(make(Q), robot, zs, args.latency_repeats)
-        ms = np.asarray(times) * 1e3
-        print(f"| {label} | {np.median(ms):.2f} | {np.percentile(ms, 90):.2f} |", flush=True)
-
+        for solver, model in (("default", robot), ("real-time settings", realtime)):
+            times, out = step_times(make(Q), model, zs, args.latency_repeats)
+            if not bool(out.ok):
+                raise RuntimeError(f"{label}: a model solve failed in the timed run")
+            ms = np.asarray(times) * 1e3
+            print(f"| {label} | {solver} | {np.median(ms):.2f} | {np.percentile(ms, 90):.2f} |", flush=True)
 
 if __name__ == "__main__":
     main()

@@ -117,8 +117,8 @@ assert mc.metrics["final_rmse"] >= 0.9 * float(cf.rms(bound))""",
     """md:## A custom scenario, as data
 
 The same table works in a sweep config (`[scenarios.NAME]`).""",
-    """wave = cf.scenario_from_spec({
-    "name": "wave", "steps": 60,
+    """wave = cf.scenario_from_spec({   # 100 steps, like the paper's tests: the same compiled filter
+    "name": "wave", "steps": 100,
     "tau": [{"kind": "hold", "value": [8.0, 4.0]}, {"kind": "sinusoid", "amplitude": [4.0, 2.0], "period": 30}],
     "force": [{"kind": "ramp", "from": [0.0, 0.0], "to": [20.0, -10.0], "start": 0, "stop": 30}],
 })

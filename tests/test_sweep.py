@@ -19,12 +19,6 @@ pytestmark = pytest.mark.xdist_group("sweep")  # one worker: the tests share com
 
 
 
-def contforce(*args, env, timeout=600):
-    """The console script in a subprocess (end-to-end tests only)."""
-    return subprocess.run([sys.executable, "-m", "contforce.cli", *map(str, args)], capture_output=True,
-                          text=True, env=env, timeout=timeout)
-
-
 def read_summary(path):
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
@@ -178,11 +172,13 @@ def test_a_spatial_config_builds_the_robot_sensor_and_filters(run_cli, tmp_path)
     assert not (tmp_path / "o").exists()
 
 
-def test_default_sweep_runs_the_four_paper_cases(tmp_path, subprocess_env):
-    """End to end, in a subprocess: the README's main job on the built-in default."""
+def test_default_sweep_runs_the_four_paper_cases(tmp_path, run_cli):
+    """The README's main job on the built-in default (in-process: the grid test above
+    compiled its programs; the console script itself runs in the job-array and
+    two-process tests below and in tests/test_cli.py)."""
     out = tmp_path / "paper"
-    res = contforce("sweep", "--out", out, "--trials", 6, env=subprocess_env)
-    assert res.returncode == 0, res.stderr
+    status, stdout, err = run_cli("sweep", "--out", out, "--trials", 6)
+    assert status == 0, err
     rows = read_summary(out / "summary.csv")
     assert [r["name"] for r in rows] == ["fig5", "fig6", "fig7", "fig8"]
     for col in ("name", "trials", "steps", "final_force_rmse_mN", "solver_failures", "final_nees",
@@ -192,7 +188,7 @@ def test_default_sweep_runs_the_four_paper_cases(tmp_path, subprocess_env):
     assert [r["scenario"] for r in rows] == ["test1", "test1", "test2", "test2"]
     assert all(r["trials"] == "6" and r["steps"] == "100" and r["solver_failures"] == "0" for r in rows)
     # the printed table, and the paper's qualitative claim for test 2 (better sensor converges)
-    assert "fig8" in res.stdout and "final RMSE" in res.stdout
+    assert "fig8" in stdout and "final RMSE" in stdout
     assert float(rows[3]["final_force_rmse_mN"]) < 0.5 * float(rows[2]["final_force_rmse_mN"])
     # the labelled store opens in one line and agrees with the summary
     import xarray as xr
@@ -310,11 +306,13 @@ def _kill_after_first_chunk(args, out, env, owned=lambda marker: True):
 
 
 def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, run_cli, subprocess_env):
-    """A job array of three parts run at once (real subprocesses on 4 devices, chunks
-    of 20, one store), one part killed with SIGKILL after its first chunk and rerun on
-    one device, and an uninterrupted run sharded over 4 devices (chunks of 32) give
-    byte-identical summaries and identical stored results; `--merge` refuses, naming
-    the missing chunks, until every part is done."""
+    """A job array of two parts run at once into one store (chunks of 20; part 2 a
+    real subprocess on 4 devices, SIGKILLed after its first chunk, part 1 meanwhile in
+    this process), part 2 rerun on one device, and an uninterrupted run sharded over 4
+    devices (chunks of 32) give byte-identical summaries and identical stored results;
+    `--merge` refuses, naming the missing chunks, until every part is done."""
+    import threading
+
     import jax
     import xarray as xr
 
@@ -326,19 +324,31 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, ru
     chunks = 4 * 6  # 4 configurations, 120 trials in chunks of 20
 
     resumed = tmp_path / "resumed"
-    part = lambda i: ["sweep", cfg20, "--out", resumed, "--part", f"{i}/3"]  # noqa: E731
+    part = lambda i: ["sweep", cfg20, "--out", resumed, "--part", f"{i}/2"]  # noqa: E731
 
-    def of_part_2(marker):  # chunk j of the sweep's list (6 per configuration) is part j % 3 + 1
+    def of_part_2(marker):  # chunk j of the sweep's list (6 per configuration) is part j % 2 + 1
         c, k = (int(x) for x in re.findall(r"\d+", marker))
-        return (c * 6 + k) % 3 == 1
+        return (c * 6 + k) % 2 == 1
 
-    others = [_start(part(i), subprocess_env) for i in (1, 3)]
-    _kill_after_first_chunk(part(2), resumed, subprocess_env, owned=of_part_2)
-    for proc in others:
-        _, err = proc.communicate(timeout=500)
-        assert proc.returncode == 0, err.decode()
+    failures = []
+
+    def kill_part_2():
+        try:
+            _kill_after_first_chunk(part(2), resumed, subprocess_env, owned=of_part_2)
+        except BaseException as e:  # re-raised below, in the test's thread
+            failures.append(e)
+
+    killer = threading.Thread(target=kill_part_2)
+    killer.start()
+    try:
+        status, _, err = run_cli(*part(1))  # meanwhile, here: its chunks only, no summary
+    finally:
+        killer.join()
+    if failures:
+        raise failures[0]
+    assert status == 0, err
     done = glob.glob(str(resumed / ".progress" / "*.done"))
-    assert 1 <= sum(of_part_2(os.path.basename(m)) for m in done) < chunks // 3 and len(done) < chunks
+    assert 1 <= sum(of_part_2(os.path.basename(m)) for m in done) < chunks // 2 and len(done) < chunks
     assert not (resumed / "summary.csv").exists()
     status, _, err = run_cli("sweep", cfg20, "--out", resumed, "--merge")
     assert status == 2 and f"{chunks - len(done)} of {chunks} chunks are missing" in err

@@ -81,6 +81,12 @@ class SpatialSolver(eqx.Module):
         yet: vmapped over 1000 random envelope points of the two-segment robot at once
         it has been seen to stall (the process idle, no result), which is not
         understood; batches of 250 or 500, and the exact slope, run normally.
+
+    The defaults favour compile time (a Monte Carlo compiles once and runs wide
+    batches). A real-time loop compiles once and then runs one step at a time: there
+    `SpatialSolver(ode_solver=cf.UnrolledRungeKutta(), jacobian_steps=3)` takes the
+    paper EKF's step on the default robot from about 13 ms to about 5 ms
+    (`benchmarks/spatial_cases.py`), with the same root and exact derivatives.
     """
 
     ode_solver: dfx.AbstractSolver = LoopedRungeKutta()
@@ -436,9 +442,11 @@ class Loads(NamedTuple):
 
 def _groups(pieces: tuple[Piece, ...]) -> list[tuple[Piece, ...]]:
     """Runs of consecutive pieces that one `lax.scan` can integrate: the same steps
-    and active tendons, each ending at a cut that only applies point loads or takes
-    samples (no tendon ends there, not the tip). A load or sensor at every disc then
-    costs one traced piece, not one per disc (the compile time)."""
+    and active tendons, each but the last ending at a cut that only applies point
+    loads or takes samples (no tendon ends there, not the tip); the last piece's cut
+    (a termination, the tip) is applied after the scan. Sensors or loads at every disc
+    then cost one traced integration, the tip's piece included, not one per disc (the
+    compile time)."""
 
     def simple(piece):
         return not piece.cut.ending and not piece.cut.tip
@@ -446,7 +454,7 @@ def _groups(pieces: tuple[Piece, ...]) -> list[tuple[Piece, ...]]:
     groups: list[list[Piece]] = []
     for piece in pieces:
         last = groups[-1] if groups else None
-        if (last is not None and simple(last[-1]) and simple(piece) and piece.steps == last[-1].steps
+        if (last is not None and simple(last[-1]) and piece.steps == last[-1].steps
                 and piece.active == last[-1].active):
             last.append(piece)
         else:
@@ -461,17 +469,24 @@ def _integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loa
     state = (jnp.zeros(3, dtype), jnp.eye(3, dtype=dtype), x0[:3], x0[3:])
     ok = jnp.array(True)
     samples = {}
+    zero = jnp.zeros(3, dtype)
 
     def point_at(cut):
         return sum(loads.point_forces[j] for j in cut.loads) if cut.loads else None
 
+    def stop_of(piece):
+        return robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
+
     for group in _groups(pieces):
-        if len(group) > 1:  # a run of uniform pieces: one scan, a point force (maybe 0) at each cut
+        last = group[-1]
+        if len(group) > 1:
+            # A run of uniform pieces: one scan, a point force (maybe 0) at each inner
+            # cut; the last piece's cut (zero force in the scan) is applied below.
             template = group[0]
             starts = jnp.asarray([q.start for q in group], dtype)
-            stops = jnp.asarray([q.end for q in group], dtype)
-            zero = jnp.zeros(3, dtype)
-            points = jnp.stack([zero if point_at(q.cut) is None else point_at(q.cut) for q in group])
+            stops = jnp.stack([stop_of(q) for q in group]).astype(dtype)
+            points = jnp.stack([zero if q is last or point_at(q.cut) is None else point_at(q.cut)
+                                for q in group])
 
             def body(carry, xs, template=template):
                 state, ok = carry
@@ -479,29 +494,30 @@ def _integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loa
                 args = (stop - s0, s0, rod, tensions, loads.distributed, template.active)
                 state, piece_ok = _integrate_piece(solver.ode_solver, template.steps, state, args)
                 sample = (state[0], state[1])
-                state = _jump(state, stop, rod, tensions, template.cut, point, None, kink, solver.kink_iterations)
-                return (state, ok & piece_ok), sample
+                jumped = _jump(state, stop, rod, tensions, template.cut, point, None, kink, solver.kink_iterations)
+                return (jumped, ok & piece_ok), (sample, state)
 
-            (state, ok), (ps, Rs) = jax.lax.scan(body, (state, ok), (starts, stops, points))
+            (_, ok_group), ((ps, Rs), ends) = jax.lax.scan(body, (state, ok), (starts, stops, points))
+            ok = ok & ok_group
+            # The state at the end of the last piece, before its cut.
+            state = jax.tree_util.tree_map(lambda x: x[-1], ends)
             for k, q in enumerate(group):
                 for j in q.cut.samples:
                     samples[j] = (ps[k], Rs[k])
-            continue
-        piece = group[0]
-        s0 = jnp.asarray(piece.start, dtype)
-        stop = robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
-        args = (stop - s0, s0, rod, tensions, loads.distributed, piece.active)
-        state, piece_ok = _integrate_piece(solver.ode_solver, piece.steps, state, args)
-        ok = ok & piece_ok
-        cut = piece.cut
-        for j in cut.samples:
-            samples[j] = (state[0], state[1])
+        else:
+            s0 = jnp.asarray(last.start, dtype)
+            args = (stop_of(last) - s0, s0, rod, tensions, loads.distributed, last.active)
+            state, piece_ok = _integrate_piece(solver.ode_solver, last.steps, state, args)
+            ok = ok & piece_ok
+            for j in last.cut.samples:
+                samples[j] = (state[0], state[1])
+        cut = last.cut
         point = point_at(cut)
         moment = None
         if cut.tip:
             point = loads.force if point is None else point + loads.force
             moment = loads.moment
-        state = _jump(state, stop, rod, tensions, cut, point, moment, kink, solver.kink_iterations)
+        state = _jump(state, stop_of(last), rod, tensions, cut, point, moment, kink, solver.kink_iterations)
     p, R, n_b, m_b = state
     residual = jnp.concatenate([R @ n_b, R @ m_b])
     return residual, p, R, ok, samples
