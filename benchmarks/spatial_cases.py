@@ -104,5 +104,6 @@ def main():
             ms = np.asarray(times) * 1e3
             print(f"| {label} | {solver} | {np.median(ms):.2f} | {np.percentile(ms, 90):.2f} |", flush=True)
 
+
 if __name__ == "__main__":
     main()
