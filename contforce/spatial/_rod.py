@@ -493,14 +493,13 @@ def _integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loa
                 s0, stop, point = xs
                 args = (stop - s0, s0, rod, tensions, loads.distributed, template.active)
                 state, piece_ok = _integrate_piece(solver.ode_solver, template.steps, state, args)
-                sample = (state[0], state[1])
                 jumped = _jump(state, stop, rod, tensions, template.cut, point, None, kink, solver.kink_iterations)
-                return (jumped, ok & piece_ok), (sample, state)
+                return (jumped, ok & piece_ok), state  # the state at the piece's end, before its cut
 
-            (_, ok_group), ((ps, Rs), ends) = jax.lax.scan(body, (state, ok), (starts, stops, points))
+            (_, ok_group), ends = jax.lax.scan(body, (state, ok), (starts, stops, points))
             ok = ok & ok_group
-            # The state at the end of the last piece, before its cut.
-            state = jax.tree_util.tree_map(lambda x: x[-1], ends)
+            state = jax.tree_util.tree_map(lambda x: x[-1], ends)  # the last piece's end, before its cut
+            ps, Rs = ends[0], ends[1]
             for k, q in enumerate(group):
                 for j in q.cut.samples:
                     samples[j] = (ps[k], Rs[k])
