@@ -1,7 +1,7 @@
 """The filters on the spatial robot (SPATIAL.md, section 7): final force RMSE against
 the trajectory Cramér–Rao bound, NEES, 3σ coverage, failures, batched throughput of
 the Monte Carlo, and the jitted single-step latency (with the solver's default settings and with its
-real-time settings, `SpatialSolver(ode_solver=UnrolledRungeKutta(), jacobian_steps=3)`).
+real-time settings, `SpatialSolver(ode_solver=UnrolledRungeKutta(), steps=16, jacobian_steps=3)`).
 Prints the README's tables.
 
 The tip-pose sensor of SPATIAL.md (1 mm, 1°, 0.125 N per tension), the default
@@ -89,10 +89,11 @@ def main():
     print()
     # The solver's default settings favour compile time (a Monte Carlo compiles once and
     # runs a batch); a real-time loop compiles once and runs one step at a time, so it
-    # takes the stage-unrolled Runge-Kutta and Newton's slope from a 3-step integration
-    # (the root and the derivatives are unchanged).
+    # takes the stage-unrolled Runge-Kutta, 16 steps (the tip within 1e-9 m of the
+    # converged solution over the envelope; 24 keep it within 1e-10 m) and Newton's slope
+    # from a 3-step integration (the root and the derivatives are exact for those steps).
     realtime = eqx.tree_at(lambda r: r.solver, robot,
-                           cf.SpatialSolver(ode_solver=cf.UnrolledRungeKutta(), jacobian_steps=3))
+                           cf.SpatialSolver(ode_solver=cf.UnrolledRungeKutta(), steps=16, jacobian_steps=3))
     print("| filter (spatial-test1, one measurement per call) | solver | median ms | 90th percentile ms |")
     print("|---|---|---|---|")
     for key in chosen:

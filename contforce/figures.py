@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -30,14 +31,24 @@ RUNS = {
 }
 
 
-def _samples_tips(robot, taus, Fs):
+@functools.cache
+def _compiled():
+    """The compiled functions of the figures, built once per process (so that the four
+    runs of Figs. 5-8 and the two of Figs. 3-4 trace and compile each only once): the
+    Monte Carlo tips, the noise-free measurements, one checked step of the paper EKF."""
     import equinox as eqx
     import jax
 
+    from .estimation._paper import _paper_ekf_update_jit
     from .mechanics import solve_rod
+    from .simulation import true_measurements
 
-    sol = eqx.filter_jit(jax.vmap(lambda t, f: solve_rod(robot, t, f)))(taus, Fs)
-    return np.asarray(sol.tip_pose[:, :2])
+    tips = eqx.filter_jit(lambda robot, taus, Fs: jax.vmap(lambda t, f: solve_rod(robot, t, f))(taus, Fs).tip_pose)
+    return tips, eqx.filter_jit(true_measurements), _paper_ekf_update_jit
+
+
+def _samples_tips(robot, taus, Fs):
+    return np.asarray(_compiled()[0](robot, taus, Fs)[:, :2])
 
 
 def figure_uncertainty(kind: str, robot=None, *, num_samples: int = 300, seed: int = 0):
@@ -107,28 +118,28 @@ def paper_run(name: str, robot=None, *, seed: int = 0):
     `cf.monte_carlo(..., seed=seed)` (the same trial function): returns a dict of the
     scenario, measurements, estimates and the filter's full covariances at the drawn
     steps."""
-    import equinox as eqx
     import jax.numpy as jnp
 
-    from .estimation import PaperEKF, paper_ekf_update
+    from .estimation import PaperEKF
     from .mechanics import PlanarTendonRobot
-    from .simulation import paper_test1, paper_test2, run_trials, trial_measurements, true_measurements
+    from .simulation import paper_test1, paper_test2, run_trials, trial_measurements
 
     robot = PlanarTendonRobot() if robot is None else robot
     scen_name, N, steps = RUNS[name]
     scenario = paper_test1() if scen_name == "test1" else paper_test2()
-    z_true, _ = eqx.filter_jit(true_measurements)(robot, scenario)
+    _, measure, update = _compiled()
+    z_true, _ = measure(robot, scenario)
     Q = jnp.asarray(PAPER_Q)
     average = jnp.asarray(float(N))
     zs = trial_measurements(z_true, Q, average, seed, 0, robot.measurement_space)
     filt = PaperEKF(Q / N, jnp.asarray(PAPER_SIGMA_F))
     out = run_trials(filt, robot, z_true, Q, average, seed, jnp.arange(1))
     F_est, F_cov = np.asarray(out.F_mean[0]), np.asarray(out.F_cov[0])
-    update = eqx.filter_jit(lambda z, Fp: paper_ekf_update(robot, z, Fp, Q / N, jnp.asarray(PAPER_SIGMA_F)))
+    Sigma_F = jnp.asarray(PAPER_SIGMA_F)
     poses = {}
     for t in steps:
         F_prev = jnp.zeros(robot.load_dim) if t == 0 else jnp.asarray(F_est[t - 1])
-        mean, cov = update(zs[t], F_prev)
+        mean, cov = update(robot, zs[t], F_prev, Q / N, Sigma_F)
         poses[t] = (np.asarray(mean), np.asarray(cov))
     return dict(robot=robot, scenario=scenario, N=N, steps=steps, zs=np.asarray(zs), F_est=F_est, F_cov=F_cov,
                 poses=poses)

@@ -10,6 +10,7 @@
   sharding over several devices is tested in-process; everything else runs on device
   0. The subprocesses and kernels get the same four devices, because the device count
   is part of a compiled program's cache key: with it they load what the tests compiled.
+- **The notebooks first** (see `pytest_collection_modifyitems`).
 - **In-process command line.** `run_cli([...])` runs `contforce.cli.main` and returns
   `(status, stdout, stderr)`; only a few end-to-end tests start real subprocesses.
 """
@@ -62,3 +63,11 @@ def subprocess_env():
     """The environment of the end-to-end subprocesses: this checkout on the path and
     the run's compilation cache."""
     return dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def pytest_collection_modifyitems(config, items):
+    """The notebooks first. pytest-xdist (`--dist loadgroup`) hands out the grouped
+    files first (most tests first), then the single tests in collection order; the
+    notebooks, the longest single tests (30-90 s each), would otherwise come last and
+    leave one worker running them alone at the end."""
+    items.sort(key=lambda item: item.path.name != "test_notebooks.py")

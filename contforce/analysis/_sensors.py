@@ -234,8 +234,12 @@ def required_pose_scale(model, tau, F, sigmas, target) -> RequiredAccuracy:
 
 def required_pose_scale_map(bmap: BoundMap, sigmas, target) -> RequiredAccuracy:
     """`required_pose_scale` at every point of a `bound_map` (vmapped Newton solves)."""
-    return eqx.filter_jit(jax.vmap(lambda J, C: required_pose_scale_from_jacobians(J, C, sigmas, target)))(
-        bmap.J, bmap.C)
+    return _required_map(bmap.J, bmap.C, jnp.asarray(sigmas, dtype=float), jnp.asarray(target, dtype=float))
+
+
+@eqx.filter_jit
+def _required_map(J, C, sigmas, target):
+    return jax.vmap(lambda J_, C_: required_pose_scale_from_jacobians(J_, C_, sigmas, target))(J, C)
 
 
 def sensor_cost(sigmas, weights) -> Float[Array, ""]:

@@ -84,9 +84,12 @@ class SpatialSolver(eqx.Module):
 
     The defaults favour compile time (a Monte Carlo compiles once and runs wide
     batches). A real-time loop compiles once and then runs one step at a time: there
-    `SpatialSolver(ode_solver=cf.UnrolledRungeKutta(), jacobian_steps=3)` takes the
-    paper EKF's step on the default robot from about 13 ms to about 5 ms
-    (`benchmarks/spatial_cases.py`), with the same root and exact derivatives.
+    `SpatialSolver(ode_solver=cf.UnrolledRungeKutta(), steps=16, jacobian_steps=3)`
+    takes the paper EKF's step on the default robot from 13-14 ms to 3.3-4.7 ms
+    (`benchmarks/spatial_cases.py`), with exact derivatives; 16 steps keep the tip
+    within 1e-9 m of the converged solution over the default robot's envelope (8e-10 m
+    at most over 300 random points; a 1 mm pose sensor cannot tell), and 2000 random
+    envelope points of the default and the two-segment robot still all converge.
     """
 
     ode_solver: dfx.AbstractSolver = LoopedRungeKutta()
