@@ -12,7 +12,7 @@ W_F = (2 mN)²; the jump-test EKFs with W_F = 0 or (0.3 mN)² and 30 candidate j
 times. Throughput: trial-steps per second of a second (compiled) Monte Carlo run, for
 the paper EKF and the jump-test EKF.
 
-Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...]
+Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...] [--dispatch sync]
 """
 
 import argparse
@@ -36,7 +36,13 @@ def main():
     parser.add_argument("--cases", default="0,1,2,3", help="which of the four cases (0: test 1, 1: test 1 mean "
                         "of 10, 2: test 2, 3: test 2 mean of 100)")
     parser.add_argument("--latency-repeats", type=int, default=3, help="runs over the 100 steps (0: no latency table)")
+    parser.add_argument("--dispatch", choices=("async", "sync"), default="async",
+                        help="JAX's CPU dispatch (sync: each call runs inline, as a real-time loop wants; "
+                        "see benchmarks/bench_latency.py)")
     args = parser.parse_args()
+    if args.dispatch == "sync":
+        # Before the first computation: the CPU backend reads it when it starts.
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
     robot = cf.SpatialTendonRobot()
     n = robot.num_actuators
     Q = jnp.diag(jnp.array([1e-3**2] * 3 + [np.radians(1.0) ** 2] * 3 + [0.125**2] * n))
@@ -51,7 +57,17 @@ def main():
                  lambda Qf: cf.RecursiveEKF(Qf, W_tau, jnp.eye(3) * 0.3e-3**2, jump_window=30)),
         "iterated": ("iterated EKF", lambda Qf: cf.IteratedEKF(Qf, W_tau, W_F)),
         "unscented": ("UKF", lambda Qf: cf.UnscentedKF(Qf, W_tau, W_F)),
-        "window": ("sliding-window MAP (10)", lambda Qf: cf.SlidingWindowMAP(Qf, window=10)),
+        # The window filters keep each step's linearisation and re-linearise the newest
+        # step and the 3 that moved most, per iteration (8 spatial linearisations per
+        # step instead of 100 or 200; on the planar paper cases the same as re-linearising
+        # the whole window).
+        "window": ("sliding-window MAP (50, relinearize=3)",
+                   lambda Qf: cf.SlidingWindowMAP(Qf, window=50, relinearize=3)),
+        # Its change-point threshold 16 is P(χ²₂ > 16) = e⁻⁸ for a 2-D force; for the
+        # 3-D force the same false-alarm probability is P(χ²₃ > 18.6) (at 16 it is
+        # 3.3x higher, and a false cut to a few steps can land the estimate near buckling).
+        "adaptive": ("adaptive-window MAP (100, relinearize=3, threshold 18.6)",
+                     lambda Qf: cf.AdaptiveWindowMAP(Qf, relinearize=3, threshold=18.6)),
     }
     chosen = args.filters.split(",")
     picked = [int(c) for c in args.cases.split(",")]

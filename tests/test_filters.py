@@ -55,11 +55,15 @@ def test_filters_equal_the_exact_kalman_filter_on_a_linear_model(make):
         np.testing.assert_allclose(np.asarray(steps.F_cov[t]), cov, rtol=1e-6, atol=1e-14)
 
 
-def test_sliding_window_equals_batch_least_squares_on_a_linear_model():
+@pytest.mark.parametrize("relinearize", [None, 0, 2])
+def test_sliding_window_equals_batch_least_squares_on_a_linear_model(relinearize):
+    """Exact for a linear model, whether the window is re-linearised every step or
+    kept as each step's stored first-order model (`relinearize=k`)."""
     model = _linear_model()
     zs = _measurements(model, T=12)
     K = 5
-    steps = cf.run_filter(cf.SlidingWindowMAP(Q, window=K, P_F0=np.eye(2) * 1.0), model, jnp.asarray(zs))
+    filt = cf.SlidingWindowMAP(Q, window=K, P_F0=np.eye(2) * 1.0, relinearize=relinearize)
+    steps = cf.run_filter(filt, model, jnp.asarray(zs))
     p0, J, C = (np.asarray(a) for a in (model.p0, model.J, model.C))
     B = np.hstack([np.eye(3), -J])
     Rinv = np.linalg.inv(B @ Q @ B.T)
@@ -90,19 +94,22 @@ def _jump_measurements(model, T, jump_at, F_before, F_after, seed=0):
     return z + rng.multivariate_normal(np.zeros(5), Q, T)
 
 
-def test_adaptive_window_is_batch_least_squares_and_cuts_at_a_jump():
+@pytest.mark.parametrize("relinearize", [None, 1])
+def test_adaptive_window_is_batch_least_squares_and_cuts_at_a_jump(relinearize):
     """On a linear model: with no change it is the least-squares estimate from every
     buffered step; after a jump it is the least-squares estimate from the steps since
-    the jump (so the change point was found exactly), and before it from all steps."""
+    the jump (so the change point was found exactly), and before it from all steps.
+    Likewise with stored linearisations (`relinearize=1`), exact for a linear model."""
     model = _linear_model()
     P0 = np.eye(2) * 0.2**2
     zs = _jump_measurements(model, 30, 15, np.array([0.02, 0.01]), np.array([0.06, -0.02]))
-    never = cf.run_filter(cf.AdaptiveWindowMAP(Q, max_window=8, threshold=np.inf), model, jnp.asarray(zs))
+    never = cf.run_filter(cf.AdaptiveWindowMAP(Q, max_window=8, threshold=np.inf, relinearize=relinearize),
+                          model, jnp.asarray(zs))
     for t in range(len(zs)):
         mean, cov = _window_least_squares(model, zs[max(0, t - 7): t + 1], P0)
         np.testing.assert_allclose(np.asarray(never.F_mean[t]), mean, rtol=1e-8, atol=1e-12)
         np.testing.assert_allclose(np.asarray(never.F_cov[t]), cov, rtol=1e-8)
-    steps = cf.run_filter(cf.AdaptiveWindowMAP(Q, max_window=40), model, jnp.asarray(zs))
+    steps = cf.run_filter(cf.AdaptiveWindowMAP(Q, max_window=40, relinearize=relinearize), model, jnp.asarray(zs))
     for t in (5, 14):
         np.testing.assert_allclose(np.asarray(steps.F_mean[t]), _window_least_squares(model, zs[: t + 1], P0)[0],
                                    rtol=1e-8, atol=1e-12)
@@ -110,6 +117,51 @@ def test_adaptive_window_is_batch_least_squares_and_cuts_at_a_jump():
         mean, cov = _window_least_squares(model, zs[15: t + 1], P0)
         np.testing.assert_allclose(np.asarray(steps.F_mean[t]), mean, rtol=1e-8, atol=1e-12)
         np.testing.assert_allclose(np.asarray(steps.F_cov[t]), cov, rtol=1e-8)
+
+
+class _BentModel(cf.AbstractForceModel):
+    """A small nonlinear model, p = tanh(Aτ + BF) + 0.3 (Aτ + BF)², cheap to compile:
+    the window filters' linearisation schemes differ on it."""
+
+    A: jax.Array
+    B: jax.Array
+
+    num_actuators = property(lambda self: 2)
+    load_dim = property(lambda self: 2)
+    output_space = property(lambda self: cf.Euclidean(("p1", "p2", "p3")))
+
+    def predict(self, tau, F):
+        u = self.A @ tau + self.B @ F
+        return cf.Prediction(jnp.tanh(u) + 0.3 * u**2, cf.RESULTS.successful)
+
+
+@pytest.mark.parametrize("filter_class", [cf.SlidingWindowMAP, cf.AdaptiveWindowMAP])
+def test_stored_linearisations_are_the_exact_method_refreshed_and_converge_to_it(filter_class):
+    """`relinearize=K-1` re-linearises every stored step each iteration: the exact
+    Gauss–Newton window, to round-off. `relinearize=1` keeps the older steps'
+    first-order models about where they were linearised: on a nonlinear model it
+    differs from the exact window by second-order terms in how far the estimate moved
+    since, here 0.02σ of the posterior at most (a first-order model evaluated without
+    its slope term, r̄_t alone, is 1-3σ off)."""
+    rng = np.random.default_rng(1)
+    model = _BentModel(jnp.asarray(rng.normal(0, 20, (3, 2))), jnp.asarray(rng.normal(0, 8, (3, 2))))
+    Qm = np.diag([1e-4, 1e-4, 1e-4, 1e-6, 1e-6])
+    T, K = 40, 8
+    taus = TAU + np.cumsum(rng.normal(0, 2e-3, (T, 2)), axis=0)
+    F = np.array([0.05, -0.03])
+    z = np.stack([np.concatenate([np.asarray(model.predict(jnp.asarray(t), jnp.asarray(F)).value), t]) for t in taus])
+    zs = jnp.asarray(z + rng.multivariate_normal(np.zeros(5), Qm, T))
+    size = dict(window=K) if filter_class is cf.SlidingWindowMAP else dict(max_window=K)
+    exact = cf.run_filter(filter_class(Qm, **size), model, zs)
+    full = cf.run_filter(filter_class(Qm, **size, relinearize=K - 1), model, zs)
+    stored = cf.run_filter(filter_class(Qm, **size, relinearize=1), model, zs)
+    assert bool(jnp.all(exact.ok & full.ok & stored.ok))
+    np.testing.assert_allclose(np.asarray(full.F_mean), np.asarray(exact.F_mean), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(full.F_cov), np.asarray(exact.F_cov), rtol=1e-9, atol=1e-16)
+    sigma = np.sqrt(np.diagonal(np.asarray(exact.F_cov), axis1=1, axis2=2))
+    gap = np.abs(np.asarray(stored.F_mean - exact.F_mean)) / sigma
+    assert 1e-3 < gap.max() < 0.05, gap.max()  # they differ, by far less than σ
+    np.testing.assert_allclose(np.asarray(stored.F_cov), np.asarray(exact.F_cov), rtol=0.02)
 
 
 @pytest.mark.xdist_group("adaptive")
@@ -122,10 +174,13 @@ def test_adaptive_window_reaches_the_bound_in_the_paper_cases():
     the bias shows most against the small bound) is biased (2.2x and more), one that
     cuts too often or reports the wrong covariance is overconfident (NEES far above 6).
     16 trials decide both (the RMSE's sampling error is about 13 %, so 1.6 is over 4 of
-    them above the measured ratios)."""
+    them above the measured ratios). The filter keeps each step's linearisation and
+    re-linearises 4 per iteration (`relinearize=3`), as on the spatial robot: over 64
+    trials its ratios equal the whole-window method's (1.37 and 1.08 against 1.37 and
+    1.09), at 8 model linearisations per step instead of 200."""
     for scenario, N, static_from in [(cf.paper_test1(), 1, 10), (cf.paper_test2(), 100, 50)]:
         bound = float(jnp.sqrt(jnp.trace(cf.scenario_force_crlb(ROBOT, scenario, Q / N, static_from))))
-        m = cf.monte_carlo(ROBOT, scenario, cf.AdaptiveWindowMAP(Q / N), Q, num_trials=16, seed=3,
+        m = cf.monte_carlo(ROBOT, scenario, cf.AdaptiveWindowMAP(Q / N, relinearize=3), Q, num_trials=16, seed=3,
                            num_average=N, device_batch=DEVICE_BATCH).metrics
         assert m["final_rmse"] / bound < 1.6, (N, m["final_rmse"] / bound)
         assert 1.0 < m["final_nees"] < 6.0, (N, m["final_nees"])
@@ -327,8 +382,11 @@ _TRACED: list[str] = []
         (lambda: cf.UnscentedKF(Q, W_TAU, W_F), ["predict"]),
         (lambda: cf.SlidingWindowMAP(Q, window=6, iterations=4), ["linearize"]),
         (lambda: cf.AdaptiveWindowMAP(Q, max_window=6, iterations=4), ["linearize"]),
+        (lambda: cf.SlidingWindowMAP(Q, window=6, iterations=4, relinearize=1), ["linearize"]),
+        (lambda: cf.AdaptiveWindowMAP(Q, max_window=6, iterations=4, relinearize=1), ["linearize"]),
     ],
-    ids=["paper", "jump", "iekf", "iekf-line-search", "ukf", "window", "adaptive"],
+    ids=["paper", "jump", "iekf", "iekf-line-search", "ukf", "window", "adaptive", "window-stored",
+         "adaptive-stored"],
 )
 def test_a_filter_step_traces_its_model_once_whatever_its_iterations(make, expected):
     """The compile budget's structure: a step traces the model (the shooting solver,

@@ -232,21 +232,27 @@ def test_config_builds_the_adaptive_and_jump_test_filters():
 name = "a"
 filter = "adaptive"
 change_threshold = 20.0
+relinearize = 3
 [[case]]
 name = "r"
 filter = "recursive"
 jump_window = 12
 process_force_sigma_mN = 0.0
+[[case]]
+name = "w"
+filter = "window"
 """
-    a, r = parse_config(text).cases
+    a, r, w = parse_config(text).cases
     Q = np.eye(5) * 1e-6
     robot = cf.PlanarTendonRobot()
-    fa, fr = build_filter(a.params, Q, robot), build_filter(r.params, Q, robot)
+    fa, fr, fw = (build_filter(c.params, Q, robot) for c in (a, r, w))
     assert isinstance(fa, cf.AdaptiveWindowMAP) and fa.max_window == 100 and fa.threshold == 20.0
+    assert fa.relinearize == 3 and isinstance(fw, cf.SlidingWindowMAP) and fw.relinearize is None
     assert np.allclose(np.asarray(fa.P_F0), np.eye(2) * 0.2**2)
     assert isinstance(fr, cf.RecursiveEKF) and fr.jump_window == 12 and not np.any(np.asarray(fr.W_F))
-    for bad in ("jump_window = -1", "process_force_sigma_mN = -2.0", "change_threshold = 0.0"):
-        with pytest.raises(ConfigError, match=bad.split()[0]):
+    for bad in ("jump_window = -1", "process_force_sigma_mN = -2.0", "change_threshold = 0.0",
+                "relinearize = 2", "filter = 'window'\nwindow = 10\nrelinearize = 10"):
+        with pytest.raises(ConfigError, match="relinearize" if "relinearize" in bad else bad.split()[0]):
             parse_config(f"[[case]]\nname = 'x'\n{bad}\n")
 
 

@@ -73,6 +73,13 @@ def resolve_case(name, params, mats, scenarios, robot, model) -> Case:
         raise ConfigError(f"{where}: scenario {scenario!r} is neither a built-in "
                           f"({', '.join(entry.scenarios) or 'none for this model'}) nor defined under [scenarios]")
     fill_filter_defaults(params)
+    k = params.get("relinearize")
+    if k is not None:
+        if params["filter"] not in ("window", "adaptive"):
+            raise ConfigError(f"{where}: relinearize applies to the window and adaptive filters, "
+                              f"not {params['filter']!r}")
+        if not 0 <= k <= params["window"] - 1:
+            raise ConfigError(f"{where}: relinearize must be in [0, window - 1] = [0, {params['window'] - 1}], got {k}")
     m, d = model.measurement_space.dim, model.load_dim
     sensor = mats["sensor_covariance"]
     if sensor is not None and len(sensor) != m:

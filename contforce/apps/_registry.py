@@ -255,6 +255,8 @@ FILTER_KEYS: dict[str, tuple[type, Any, str]] = {
     "window": (int, None, "window: steps in the sliding window (default 50); adaptive: steps buffered (default 100)"),
     "change_threshold": (float, None, "adaptive: χ²_d threshold of the change-point test (default 16)"),
     "iterations": (int, None, "iterated: Gauss–Newton iterations per step (default 3); window, adaptive: per step (default 2)"),
+    "relinearize": (int, None, "window, adaptive: keep each step's linearisation and re-linearise the newest and this "
+                    "many more per iteration (default: the whole window)"),
 }
 
 
@@ -283,10 +285,10 @@ def build_filter(params: Mapping, Q_filter: np.ndarray, model, Sigma_F=None):
         return cls(Q, S)
     P_F0 = jnp.eye(d) * (p["prior_force_sigma_mN"] * MN) ** 2
     if p["filter"] == "window":
-        return cls(Q, window=p["window"], P_F0=P_F0, iterations=p["iterations"])
+        return cls(Q, window=p["window"], P_F0=P_F0, iterations=p["iterations"], relinearize=p.get("relinearize"))
     if p["filter"] == "adaptive":
         return cls(Q, max_window=p["window"], threshold=p["change_threshold"], P_F0=P_F0,
-                   iterations=p["iterations"])
+                   iterations=p["iterations"], relinearize=p.get("relinearize"))
     W_tau = jnp.eye(n) * _process_sigma(p) ** 2
     W_F = jnp.eye(d) * (p["process_force_sigma_mN"] * MN) ** 2
     if p["filter"] == "recursive":

@@ -23,11 +23,23 @@ from ._base import (
 )
 
 
+class LinearizationCache(eqx.Module):
+    """Each buffered step's stored linearisation (`relinearize=k`): the point
+    x = [τ, F] it was taken at, the residual z ⊖ h(x) there and the tangent Jacobian
+    A = [[J, C], [I, 0]], and whether it succeeded."""
+
+    x: Float[Array, "K k"]
+    r: Float[Array, "K mt"]
+    A: Float[Array, "K mt k"]
+    ok: Bool[Array, " K"]
+
+
 class WindowState(eqx.Module):
     zs: Float[Array, "K m"]  # ring buffer of the last K measurements
     taus: Float[Array, "K n"]  # the current estimates of each buffered step's τ_t
     valid: Bool[Array, " K"]
     F: Float[Array, " d"]
+    cache: LinearizationCache | None = None
 
 
 class SlidingWindowMAP(AbstractForceFilter):
@@ -40,7 +52,9 @@ class SlidingWindowMAP(AbstractForceFilter):
        + \|F - F_0\|^2_{P_{F,0}^{-1}} .$$
 
     Solved by `iterations` Gauss–Newton steps per measurement, warm-started at the
-    previous estimates. Each step's residual is linearised with
+    previous estimates (`iterations` linearisations of the whole window per
+    measurement; see `relinearize` for the fast variant). Each step's residual is
+    linearised with
     $A_t = \begin{bmatrix} J_t & C_t \\ I & 0\end{bmatrix}$; the normal equations are
     block-arrow shaped, so each τ_t is eliminated by its Schur complement:
 
@@ -61,6 +75,25 @@ class SlidingWindowMAP(AbstractForceFilter):
     window that spans a force change from wandering to loads where the model has no
     solution. If a model solve fails, the step is counted as a failure and the
     estimate restarts from the prior mean.
+
+    `relinearize` (default None) chooses how the window is linearised. None: every
+    iteration linearises every buffered step at the current estimates (exact
+    Gauss–Newton; `window × iterations` model linearisations per measurement). An
+    integer k: each buffered step keeps the linearisation it was last given, and
+    enters as its first-order model about that point,
+    $r_t \approx (z_t \ominus h(\bar x_t)) - A_t (x_t - \bar x_t)$; each iteration
+    linearises only the new measurement and the k steps of the window whose model has
+    moved the most, $|A_t (x_t - \bar x_t)|^2_{Q^{-1}}$ (the whitened change of its
+    prediction since it was linearised; the relinearisation rule of incremental
+    smoothers such as iSAM2), `(k + 1) × iterations` linearisations per measurement.
+    With a slow robot model (the spatial rod, milliseconds per linearisation) this is
+    what makes a long window affordable. It differs from the exact method by
+    second-order terms in how far the estimate has moved since each step was
+    linearised (the tests measure a few hundredths of the posterior σ at most on a
+    strongly nonlinear model; on the paper cases k = 3 with the default 2 iterations
+    gives the exact method's errors); with k = window − 1 it is the exact method. A
+    step whose model solve failed (or, after a restart, every stored step) leaves the
+    window until it is linearised again.
     """
 
     Q: Float[Array, "m m"]
@@ -68,11 +101,13 @@ class SlidingWindowMAP(AbstractForceFilter):
     P_F0: Float[Array, "d d"] | float = 0.2**2
     F0: Float[Array, " d"] | float = 0.0
     iterations: int = eqx.field(static=True, default=2)
+    relinearize: int | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         if self.window < 1 or self.iterations < 1:
             raise ValueError(
                 f"SlidingWindowMAP: window and iterations must be >= 1, got {self.window}, {self.iterations}")
+        _check_relinearize("SlidingWindowMAP", self.relinearize, self.window)
 
     def init(self, model, z0):
         K, n = self.window, model.num_actuators
@@ -81,40 +116,67 @@ class SlidingWindowMAP(AbstractForceFilter):
             jnp.zeros((K, n)),
             jnp.zeros(K, dtype=bool),
             as_vector(self.F0, model.load_dim),
+            _empty_cache(model, K, self.relinearize),
         )
 
     def step(self, model, state, z):
         d = model.load_dim
-        zs, taus, valid = _push(model, state, z)
+        zs, taus, valid, cache = _push(model, state, z)
         w = valid.astype(float)
-        F, taus, result, _, S = _window_gauss_newton(
+        F, taus, result, _, S, cache = _window_gauss_newton(
             model, zs, taus, state.F, valid, w, self.Q, as_matrix(self.P_F0, d), as_vector(self.F0, d),
-            self.iterations, update_last=True)
+            self.iterations, update_last=True, cache=cache, relinearize=self.relinearize)
         cov = information_inverse(S)
         result = with_finite_check(result, F, cov)
         ok = result == RESULTS.successful
-        new = mask(ok, WindowState(zs, taus, valid, F), _restart(model, zs, valid, z, as_vector(self.F0, d)))
+        restart = _restart(model, zs, valid, z, as_vector(self.F0, d), cache)
+        new = mask(ok, WindowState(zs, taus, valid, F, cache), restart)
         return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), result)
 
 
-def _window_gauss_newton(model, zs, taus, F, valid, w, Q, P_F0, F0, iterations, *, update_last):
+def _check_relinearize(name, k, K):
+    if k is not None and not 0 <= k <= K - 1:
+        raise ValueError(f"{name}: relinearize must be None or an integer in [0, {K - 1}] "
+                         f"(the window less its newest step), got {k}")
+
+
+def _empty_cache(model, K, relinearize):
+    if relinearize is None:
+        return None
+    mt = model.measurement_space.dim
+    k = model.num_actuators + model.load_dim
+    return LinearizationCache(jnp.zeros((K, k)), jnp.zeros((K, mt)), jnp.zeros((K, mt, k)), jnp.zeros(K, dtype=bool))
+
+
+def _window_gauss_newton(model, zs, taus, F, valid, w, Q, P_F0, F0, iterations, *, update_last,
+                         cache=None, relinearize=None):
     """`iterations` Gauss–Newton linearisations of a window's MAP problem (each τ_t
     eliminated by its Schur complement), in one `lax.scan` (one traced linearisation of
     the buffer). The window's steps are weighted by `w` (1 inside, 0 outside); every
     valid step's τ_t follows the force update. With `update_last=False` the last
-    linearisation only evaluates (the adaptive window tests at it).
+    linearisation only evaluates (the adaptive window tests at it). With a `cache`
+    (`relinearize=k`), each iteration linearises only the newest step and the k whose
+    stored models moved most, and takes the others' stored first-order models (a step
+    without a usable one weighs 0).
 
-    Returns `(F, taus, result, terms, S)`: the estimates, the status of the model
-    solves and updates (a `RESULTS`), and the last linearisation's terms and information S."""
+    Returns `(F, taus, result, terms, S, cache)`: the estimates, the status of the
+    model solves and updates (a `RESULTS`), the last linearisation's terms and
+    information S, and the updated cache."""
     w_all = valid.astype(float)
     Q_inv = psd_solve(Q, jnp.eye(Q.shape[0]))
     prior_info = psd_solve(P_F0, jnp.eye(P_F0.shape[0]))
 
     def iteration(carry, i):
-        F, taus, result = carry
-        terms = _window_terms(model, zs, taus, F, valid, Q_inv)
-        S = jnp.sum(terms.Lam * w[:, None, None], axis=0) + prior_info
-        b = jnp.sum(terms.beta * w[:, None], axis=0)
+        F, taus, result, cache = carry
+        if cache is None:
+            terms = _window_terms(model, zs, taus, F, valid, Q_inv)
+            w_i = w
+        else:
+            cache, lin_result = _relinearize(model, zs, taus, F, valid, w, cache, relinearize, Q_inv)
+            terms = _cached_terms(model, taus, F, valid, cache, lin_result, Q_inv)
+            w_i = w * cache.ok
+        S = jnp.sum(terms.Lam * w_i[:, None, None], axis=0) + prior_info
+        b = jnp.sum(terms.beta * w_i[:, None], axis=0)
         dF = psd_solve(S, b - prior_info @ (F - F0))
         dtau = terms.g - jnp.einsum("kia,a->ki", terms.G, dF)
         update = (i < iterations - 1) | update_last
@@ -124,12 +186,12 @@ def _window_gauss_newton(model, zs, taus, F, valid, w, Q, P_F0, F0, iterations, 
         take = (result == RESULTS.successful) & update
         F = jnp.where(take, F + dF, F)
         taus = jnp.where(take, taus + dtau * w_all[:, None], taus)
-        return (F, taus, result), (terms, S)
+        return (F, taus, result, cache), (terms, S)
 
-    init = (F, taus, RESULTS.successful)
-    (F, taus, result), (terms, S) = jax.lax.scan(iteration, init, jnp.arange(iterations))
+    init = (F, taus, RESULTS.successful, cache)
+    (F, taus, result, cache), (terms, S) = jax.lax.scan(iteration, init, jnp.arange(iterations))
     last = jax.tree_util.tree_map(lambda a: a[-1], (terms, S))
-    return F, taus, result, *last
+    return F, taus, result, *last, cache
 
 
 class _WindowTerms(eqx.Module):
@@ -140,32 +202,88 @@ class _WindowTerms(eqx.Module):
     result: RESULTS  # successful if every valid step's model solve succeeded
 
 
+def _shift(buffer, new):
+    return jnp.concatenate([buffer[1:], new[None]])
+
+
 def _push(model, state, z):
     """Append measurement z to the ring buffer; the new step's τ starts at its
-    measurement (and so do the padding entries)."""
+    measurement (and so do the padding entries). A cache moves with it (the new
+    step not yet linearised)."""
     _, z_tau = model.split_measurement(z)
-    zs = jnp.concatenate([state.zs[1:], z[None]])
-    valid = jnp.concatenate([state.valid[1:], jnp.array([True])])
-    taus = jnp.concatenate([state.taus[1:], z_tau[None]])
+    zs = _shift(state.zs, z)
+    valid = _shift(state.valid, jnp.array(True))
+    taus = _shift(state.taus, z_tau)
     taus = jnp.where(valid[:, None], taus, z_tau)
-    return zs, taus, valid
+    cache = state.cache
+    if cache is not None:
+        cache = LinearizationCache(
+            _shift(cache.x, jnp.zeros_like(cache.x[0])), _shift(cache.r, jnp.zeros_like(cache.r[0])),
+            _shift(cache.A, jnp.zeros_like(cache.A[0])), _shift(cache.ok, jnp.array(False)))
+    return zs, taus, valid, cache
 
 
-def _restart(model, zs, valid, z, F0):
+def _restart(model, zs, valid, z, F0, cache=None):
+    """The state after a failed step: the prior mean, every τ_t at its measurement,
+    and no stored linearisation usable (each re-enters when it is linearised again)."""
     z_taus = jax.vmap(lambda y: model.split_measurement(y)[1])(zs)
-    return WindowState(zs, jnp.where(valid[:, None], z_taus, model.split_measurement(z)[1]), valid, F0)
+    if cache is not None:
+        cache = eqx.tree_at(lambda c: c.ok, cache, jnp.zeros_like(cache.ok))
+    return WindowState(zs, jnp.where(valid[:, None], z_taus, model.split_measurement(z)[1]), valid, F0, cache)
 
 
-def _window_terms(model, zs, taus, F, valid, Q_inv) -> _WindowTerms:
-    """One Gauss–Newton linearisation of every buffered step at (τ_t, F): the
-    per-step Schur-complement terms of the block-arrow normal equations."""
-    n = model.num_actuators
-    w = valid.astype(float)
+def _linearized_residuals(model, zs, taus, F, valid):
+    """Each step's tangent Jacobian A = [[J, C], [I, 0]] and residual z ⊖ h at (τ_t, F)."""
     lin = jax.vmap(lambda t: model.linearize(t, F))(taus)
     A = jax.vmap(model.measurement_jacobian)(lin.J, lin.C)  # (K, m, n+d)
     h = jax.vmap(model.measurement)(lin.value, taus)
     r = jax.vmap(model.residual)(zs, h)  # (K, m)
     r = jnp.where(valid[:, None], r, 0.0)  # the padding's residual may not exist (a zero quaternion)
+    return A, r, lin.result
+
+
+def _window_terms(model, zs, taus, F, valid, Q_inv) -> _WindowTerms:
+    """One Gauss–Newton linearisation of every buffered step at (τ_t, F): the
+    per-step Schur-complement terms of the block-arrow normal equations."""
+    A, r, result = _linearized_residuals(model, zs, taus, F, valid)
+    return _terms(model, A, r, valid, result, Q_inv)
+
+
+def _relinearize(model, zs, taus, F, valid, w, cache: LinearizationCache, k: int, Q_inv):
+    """Linearise, at the current (τ_t, F), the newest step and the k steps of the window
+    (`w` > 0) whose stored first-order models have moved the most since they were
+    linearised (the whitened change of their prediction, |A_t (x_t − x̄_t)|²_{Q⁻¹}; a
+    step without a usable one first), into the cache: k + 1 model linearisations, one
+    vmap. Returns the cache and the result of those solves."""
+    K = zs.shape[0]
+    x = jnp.concatenate([taus, jnp.broadcast_to(F, (K, F.shape[0]))], axis=1)
+    moved = jnp.einsum("kai,ki->ka", cache.A, x - cache.x)
+    moved = jnp.einsum("ka,ab,kb->k", moved, Q_inv, moved)
+    priority = jnp.where(cache.ok, moved, jnp.inf)
+    priority = jnp.where(valid & (w > 0), priority, -1.0).at[K - 1].set(jnp.inf)
+    _, idx = jax.lax.top_k(priority, k + 1)
+    A, r, result = _linearized_residuals(model, zs[idx], taus[idx], F, valid[idx])
+    ok = result == RESULTS.successful
+    cache = LinearizationCache(cache.x.at[idx].set(x[idx]), cache.r.at[idx].set(r), cache.A.at[idx].set(A),
+                               cache.ok.at[idx].set(ok & valid[idx]))
+    return cache, first_failure(result, valid[idx])
+
+
+def _cached_terms(model, taus, F, valid, cache: LinearizationCache, result, Q_inv) -> _WindowTerms:
+    """The window's terms from the stored first-order models, r_t = r̄_t − A_t (x_t − x̄_t),
+    with `result` that of the solves just made (a step without a usable stored
+    linearisation weighs 0)."""
+    x = jnp.concatenate([taus, jnp.broadcast_to(F, (taus.shape[0], F.shape[0]))], axis=1)
+    usable = valid & cache.ok
+    r = cache.r - jnp.einsum("kai,ki->ka", cache.A, x - cache.x)
+    r = jnp.where(usable[:, None], r, 0.0)
+    A = jnp.where(usable[:, None, None], cache.A, 0.0)
+    return _terms(model, A, r, usable, result, Q_inv)
+
+
+def _terms(model, A, r, valid, result, Q_inv) -> _WindowTerms:
+    n = model.num_actuators
+    w = valid.astype(float)
     info = jnp.einsum("kai,ab,kbj->kij", A, Q_inv, A) * w[:, None, None]
     grad = jnp.einsum("kai,ab,kb->ki", A, Q_inv, r) * w[:, None]
     I_tt = info[:, :n, :n] + (1 - w)[:, None, None] * jnp.eye(n)  # padding: identity
@@ -174,7 +292,7 @@ def _window_terms(model, zs, taus, F, valid, Q_inv) -> _WindowTerms:
     g = jax.vmap(psd_solve)(I_tt, grad[:, :n])  # I_tt⁻¹ b_τ  (K, n)
     Lam = I_FF - jnp.einsum("kia,kib->kab", I_tF, G)
     beta = grad[:, n:] - jnp.einsum("kia,ki->ka", I_tF, g)
-    return _WindowTerms(Lam, beta, G, g, first_failure(lin.result, valid))
+    return _WindowTerms(Lam, beta, G, g, first_failure(result, valid))
 
 
 class AdaptiveWindowState(eqx.Module):
@@ -183,6 +301,7 @@ class AdaptiveWindowState(eqx.Module):
     valid: Bool[Array, " K"]
     F: Float[Array, " d"]
     length: Array  # the window length chosen at the last step
+    cache: LinearizationCache | None = None
 
 
 class AdaptiveWindowMAP(AbstractForceFilter):
@@ -222,7 +341,10 @@ class AdaptiveWindowMAP(AbstractForceFilter):
     **Arguments:** `Q`; `max_window` (default 100, the paper's run length);
     `threshold` (default 16); `levels` (default 3); `P_F0`, `F0` as in
     `SlidingWindowMAP`; `iterations`, linearisations of the buffer per measurement
-    (default 2: a Gauss–Newton step over the window, then the test).
+    (default 2: a Gauss–Newton step over the window, then the test); `relinearize`
+    as in `SlidingWindowMAP` (None: the whole buffer each iteration; k: the newest
+    step and the k of the window whose stored models moved most, the others by their
+    stored first-order models).
     """
 
     Q: Float[Array, "m m"]
@@ -232,27 +354,30 @@ class AdaptiveWindowMAP(AbstractForceFilter):
     P_F0: Float[Array, "d d"] | float = 0.2**2
     F0: Float[Array, " d"] | float = 0.0
     iterations: int = eqx.field(static=True, default=2)
+    relinearize: int | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         if self.max_window < 1 or self.iterations < 1 or self.levels < 0:
             raise ValueError("AdaptiveWindowMAP: max_window and iterations must be >= 1, levels >= 0")
+        _check_relinearize("AdaptiveWindowMAP", self.relinearize, self.max_window)
 
     def init(self, model, z0):
         K, n = self.max_window, model.num_actuators
         return AdaptiveWindowState(jnp.zeros((K, z0.shape[0])), jnp.zeros((K, n)),
                                    jnp.zeros(K, dtype=bool), as_vector(self.F0, model.load_dim),
-                                   jnp.array(0))
+                                   jnp.array(0), _empty_cache(model, K, self.relinearize))
 
     def step(self, model, state, z):
         K, d = self.max_window, model.load_dim
         P_F0, F0 = as_matrix(self.P_F0, d), as_vector(self.F0, d)
-        zs, taus, valid = _push(model, state, z)
+        zs, taus, valid, cache = _push(model, state, z)
         age = jnp.arange(K)[::-1]  # 0 for the newest measurement
         w_all = valid.astype(float)
         w = (valid & (age <= state.length)).astype(float)  # last step's window, grown by one
         prior_info = psd_solve(P_F0, jnp.eye(d))
-        F, taus, result, terms, _ = _window_gauss_newton(
-            model, zs, taus, state.F, valid, w, self.Q, P_F0, F0, self.iterations, update_last=False)
+        F, taus, result, terms, _, cache = _window_gauss_newton(
+            model, zs, taus, state.F, valid, w, self.Q, P_F0, F0, self.iterations, update_last=False,
+            cache=cache, relinearize=self.relinearize)
         # Every window's estimate, h = 1…K (clipped to the steps seen so far).
         lengths = jnp.minimum(jnp.arange(1, K + 1), jnp.sum(valid))
         Lam_suffix = jnp.cumsum(terms.Lam[::-1] * w_all[::-1, None, None], axis=0)[lengths - 1]
@@ -270,8 +395,8 @@ class AdaptiveWindowMAP(AbstractForceFilter):
         taus_new = taus + (terms.g - jnp.einsum("kia,a->ki", terms.G, F_new - F)) * w_all[:, None]
         result = with_finite_check(result, F_new, cov, taus_new)
         ok = result == RESULTS.successful
-        new = AdaptiveWindowState(zs, taus_new, valid, F_new, lengths[j])
-        restart = _restart(model, zs, valid, z, F0)
-        restart = AdaptiveWindowState(restart.zs, restart.taus, valid, restart.F, jnp.array(0))
+        new = AdaptiveWindowState(zs, taus_new, valid, F_new, lengths[j], cache)
+        restart = _restart(model, zs, valid, z, F0, cache)
+        restart = AdaptiveWindowState(restart.zs, restart.taus, valid, restart.F, jnp.array(0), restart.cache)
         new = mask(ok, new, restart)
         return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), result)
