@@ -10,7 +10,7 @@ robot, `spatial-test1` (plain and mean of 10) and `spatial-test2` (plain and mea
 tensions move 15 mN per step: twice that, the planar rule) and the force with
 W_F = (2 mN)²; the jump-test EKFs with W_F = 0 or (0.3 mN)² and 30 candidate jump
 times. Throughput: trial-steps per second of a second (compiled) Monte Carlo run, for
-the paper EKF and the jump-test EKF.
+the paper EKF, the jump-test EKF and the adaptive window.
 
 Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...] [--dispatch sync]
 """
@@ -88,7 +88,7 @@ def main():
 
             m = run()
             rate = "—"
-            if key in ("paper", "jump") and N == 1:
+            if key in ("paper", "jump", "adaptive") and N == 1:
                 t = time.perf_counter()
                 run()
                 rate = f"{args.trials * scenario.num_steps / (time.perf_counter() - t):.0f}"

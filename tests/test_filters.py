@@ -136,7 +136,7 @@ class _BentModel(cf.AbstractForceModel):
 
 
 @pytest.mark.parametrize("filter_class", [cf.SlidingWindowMAP, cf.AdaptiveWindowMAP])
-def test_stored_linearisations_are_the_exact_method_refreshed_and_converge_to_it(filter_class):
+def test_stored_linearisations_all_refreshed_are_the_exact_method_and_stay_close_to_it(filter_class):
     """`relinearize=K-1` re-linearises every stored step each iteration: the exact
     Gauss–Newton window, to round-off. `relinearize=1` keeps the older steps'
     first-order models about where they were linearised: on a nonlinear model it

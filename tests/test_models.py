@@ -73,6 +73,8 @@ FILTERS = {
     "unscented": lambda: cf.UnscentedKF(Q, W_TAU, W_F, P_F0=P_F0),
     "window": lambda: cf.SlidingWindowMAP(Q, window=5),
     "adaptive": lambda: cf.AdaptiveWindowMAP(Q, max_window=6, threshold=2.0, levels=2),
+    # the stored linearisations' residuals on the manifold (z ⊖ h at the stored point)
+    "adaptive-stored": lambda: cf.AdaptiveWindowMAP(Q, max_window=6, threshold=2.0, levels=2, relinearize=1),
 }
 
 

@@ -335,8 +335,10 @@ class AdaptiveWindowMAP(AbstractForceFilter):
     changes). The step reports $\hat F_h$ and $P_h$ of the final window. The whole
     buffer is kept, so a false cut is undone at the next step.
 
-    `threshold` trades detection against false cuts: each Γ_h of an unchanged force
-    exceeds 16 (the default) with probability e⁻⁸ = 3.4·10⁻⁴.
+    `threshold` trades detection against false cuts: each Γ_h of an unchanged 2-D
+    force exceeds 16 (the default) with probability e⁻⁸ = 3.4·10⁻⁴; for a 3-D force
+    that probability needs 18.6 (at 16 it is 1.1·10⁻³), which is what the spatial
+    benchmark uses.
 
     **Arguments:** `Q`; `max_window` (default 100, the paper's run length);
     `threshold` (default 16); `levels` (default 3); `P_F0`, `F0` as in
