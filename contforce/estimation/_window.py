@@ -259,7 +259,9 @@ def _relinearize(model, zs, taus, F, valid, w, cache: LinearizationCache, k: int
     x = jnp.concatenate([taus, jnp.broadcast_to(F, (K, F.shape[0]))], axis=1)
     moved = jnp.einsum("kai,ki->ka", cache.A, x - cache.x)
     moved = jnp.einsum("ka,ab,kb->k", moved, Q_inv, moved)
-    priority = jnp.where(cache.ok, moved, jnp.inf)
+    # The newest first (inf), then the steps without a usable model (the largest finite
+    # number: after a restart every step of a sliding window ties there), then by movement.
+    priority = jnp.where(cache.ok, moved, jnp.finfo(moved.dtype).max)
     priority = jnp.where(valid & (w > 0), priority, -1.0).at[K - 1].set(jnp.inf)
     _, idx = jax.lax.top_k(priority, k + 1)
     A, r, result = _linearized_residuals(model, zs[idx], taus[idx], F, valid[idx])
