@@ -1,11 +1,17 @@
 """Test-suite set-up: fast by construction.
 
-- **A persistent compilation cache for the run.** Unless `JAX_COMPILATION_CACHE_DIR` is
-  already set (then that cache is used, and kept), a fresh temporary folder is made
-  for this run and removed at its end. It is set in the environment before JAX is
-  imported, so the test process, its pytest-xdist workers, the few `contforce`
-  subprocesses and the notebook kernels all share it: a program compiled by one of
-  them is loaded, not compiled again, by the others.
+- **A persistent compilation cache, kept between runs.** Compiling is over half of the
+  suite's CPU time, and most of it is the same programs every run: the cache lives in
+  the checkout's `.pytest_cache/jax-compilation-cache` (git-ignored; least recently
+  used entries go beyond 2 GB, JAX's own eviction), so the first run in a checkout
+  compiles everything and later runs load what has not changed (a program's cache key
+  is its whole HLO, the JAX version and the compile options: an edited function
+  compiles again, nothing stale is ever loaded). `JAX_COMPILATION_CACHE_DIR`, if set,
+  is used instead; `rm -rf .pytest_cache` makes the next run a cold one, as on a
+  clean clone. It is set in the environment before JAX is imported, so the test
+  process, its pytest-xdist workers, the few `contforce` subprocesses and the notebook
+  kernels all share it: a program compiled by one of them is loaded, not compiled
+  again, by the others.
 - **Four CPU devices** (`jax_num_cpu_devices`, also in the environment), so that
   sharding over several devices is tested in-process; everything else runs on device
   0. The subprocesses and kernels get the same four devices, because the device count
@@ -15,17 +21,12 @@
   `(status, stdout, stderr)`; only a few end-to-end tests start real subprocesses.
 """
 
-import atexit
 import os
-import shutil
 import sys
-import tempfile
 
-if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
-    _CACHE = tempfile.mkdtemp(prefix="contforce-test-jax-cache-")
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = _CACHE
-    # Only the process that made it removes it (xdist workers inherit the variable).
-    atexit.register(shutil.rmtree, _CACHE, ignore_errors=True)
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(_ROOT, ".pytest_cache", "jax-compilation-cache"))
+os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 1024**3))  # bytes; LRU beyond
 # Cache everything but trivial programs (the default keeps only those over 1 s).
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 NUM_DEVICES = 4
@@ -34,6 +35,7 @@ os.environ["JAX_NUM_CPU_DEVICES"] = str(NUM_DEVICES)
 import jax  # noqa: E402
 
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_compilation_cache_max_size", int(os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"]))
 jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 jax.config.update("jax_num_cpu_devices", NUM_DEVICES)

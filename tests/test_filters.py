@@ -297,8 +297,13 @@ PAPER_FILTERS = {
     "jump": lambda N: cf.RecursiveEKF(Q / N, W_TAU, 0 * W_F, jump_window=30),
     "iterated": lambda N: cf.IteratedEKF(Q / N, W_TAU, W_F),
     "unscented": lambda N: cf.UnscentedKF(Q / N, W_TAU, W_F),
-    "window": lambda N: cf.SlidingWindowMAP(Q / N, window=50),
-    "adaptive": lambda N: cf.AdaptiveWindowMAP(Q / N),
+    # The window filters with stored linearisations, as in the README's spatial rows: the
+    # adaptive one is then the program of the adaptive bound test (one compilation). The
+    # whole-window method (50-200 linearisations a step, 20-30 s more here) is checked
+    # on the bent model and the linear one above, the sliding window on this robot in
+    # the static-force test, both on the SO(3) model in tests/test_models.py.
+    "window": lambda N: cf.SlidingWindowMAP(Q / N, window=50, relinearize=3),
+    "adaptive": lambda N: cf.AdaptiveWindowMAP(Q / N, relinearize=3),
 }
 
 
