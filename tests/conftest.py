@@ -2,8 +2,8 @@
 
 - **A persistent compilation cache, kept between runs.** Compiling is over half of the
   suite's CPU time, and most of it is the same programs every run: the cache lives in
-  the checkout's `.pytest_cache/jax-compilation-cache` (git-ignored; least recently
-  used entries go beyond 2 GB, JAX's own eviction), so the first run in a checkout
+  the checkout's `.pytest_cache/jax-compilation-cache` (git-ignored; beyond 2 GB JAX
+  itself evicts the least recently used entries), so the first run in a checkout
   compiles everything and later runs load what has not changed (a program's cache key
   is its whole HLO, the JAX version and the compile options: an edited function
   compiles again, nothing stale is ever loaded). `JAX_COMPILATION_CACHE_DIR`, if set,
