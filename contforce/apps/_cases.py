@@ -78,8 +78,12 @@ def resolve_case(name, params, mats, scenarios, robot, model) -> Case:
         if params["filter"] not in ("window", "adaptive"):
             raise ConfigError(f"{where}: relinearize applies to the window and adaptive filters, "
                               f"not {params['filter']!r}")
-        if not 0 <= k <= params["window"] - 1:
-            raise ConfigError(f"{where}: relinearize must be in [0, window - 1] = [0, {params['window'] - 1}], got {k}")
+        from ..estimation._window import check_relinearize  # the filters' own rule
+
+        try:
+            check_relinearize(where, k, params["window"])
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
     m, d = model.measurement_space.dim, model.load_dim
     sensor = mats["sensor_covariance"]
     if sensor is not None and len(sensor) != m:

@@ -107,7 +107,7 @@ class SlidingWindowMAP(AbstractForceFilter):
         if self.window < 1 or self.iterations < 1:
             raise ValueError(
                 f"SlidingWindowMAP: window and iterations must be >= 1, got {self.window}, {self.iterations}")
-        _check_relinearize("SlidingWindowMAP", self.relinearize, self.window)
+        check_relinearize("SlidingWindowMAP", self.relinearize, self.window)
 
     def init(self, model, z0):
         K, n = self.window, model.num_actuators
@@ -134,7 +134,9 @@ class SlidingWindowMAP(AbstractForceFilter):
         return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), result)
 
 
-def _check_relinearize(name, k, K):
+def check_relinearize(name, k, K):
+    """`relinearize` is None or in [0, K − 1] for a window of K steps (a `ValueError`
+    naming `name` otherwise; the config layer raises it as a `ConfigError`)."""
     if k is not None and not 0 <= k <= K - 1:
         raise ValueError(f"{name}: relinearize must be None or an integer in [0, {K - 1}] "
                          f"(the window less its newest step), got {k}")
@@ -363,7 +365,7 @@ class AdaptiveWindowMAP(AbstractForceFilter):
     def __check_init__(self):
         if self.max_window < 1 or self.iterations < 1 or self.levels < 0:
             raise ValueError("AdaptiveWindowMAP: max_window and iterations must be >= 1, levels >= 0")
-        _check_relinearize("AdaptiveWindowMAP", self.relinearize, self.max_window)
+        check_relinearize("AdaptiveWindowMAP", self.relinearize, self.max_window)
 
     def init(self, model, z0):
         K, n = self.max_window, model.num_actuators
