@@ -33,11 +33,14 @@ import tempfile
 import time
 from pathlib import Path
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from scipy.optimize import root
 
+from contforce import UnrolledRungeKutta
 from contforce.spatial import SpatialSolver, SpatialTendonRobot, Tendon
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
@@ -147,11 +150,33 @@ def run_peer(exe: Path, reps: int, tau, force, sos_tol=1e-12):
     return p, solve_s, fd_s, JC
 
 
-def contforce_robot(steps=24):
+def contforce_robot(steps=24, jacobian_steps=3, solver=None):
+    solver = solver or SpatialSolver(steps=steps, jacobian_steps=jacobian_steps)
     return SpatialTendonRobot(
         length=0.5, radius=1e-3, youngs_modulus=200e9, shear_modulus=80e9, density=8000.0,
         gravity=GRAVITY, tendons=tuple(Tendon.straight(OFFSET, angle=k * np.pi / 2) for k in range(4)),
-        solver=SpatialSolver(steps=steps, jacobian_steps=3))
+        solver=solver)
+
+
+def _dopri8(steps, root_finder):
+    """Dormand--Prince 8(7) in `steps` steps over the backbone, its stages unrolled, and
+    Newton's slope from one Tsit5 step."""
+    return SpatialSolver(ode_solver=UnrolledRungeKutta(diffrax.Dopri8.tableau, 8), steps=steps, min_piece_steps=1,
+                         jacobian_steps=1, jacobian_solver=UnrolledRungeKutta(), root_finder=root_finder)
+
+
+# contforce's settings, each timed, and each checked in the run against the converged
+# solution over every benchmarked point (the issue asks for 1e-9 m): the default's
+# integrator (24 Tsit5 steps, Newton's slope from 3), and two tuned for this robot,
+# with Dormand--Prince 8(7) over the whole backbone in 3 or 2 steps and Newton's slope
+# from one Tsit5 step; the second also keeps that slope from the first iteration
+# (optimistix's chord method). On the default robot's envelope (SPATIAL.md section 6)
+# the tuned settings do not converge everywhere (README); the default's do.
+SETTINGS = (
+    ("24 Tsit5 steps, slope from 3", dict(steps=24, jacobian_steps=3)),
+    ("3 Dopri8 steps, Newton", dict(solver=_dopri8(3, optx.Newton(rtol=1e-10, atol=1e-10)))),
+    ("2 Dopri8 steps, chord", dict(solver=_dopri8(2, optx.Chord(rtol=1e-10, atol=1e-10)))),
+)
 
 
 def scipy_rod():
@@ -171,12 +196,16 @@ def log(msg):
 
 
 def timed(f, *args, reps):
-    f(*args)  # compile / warm up
-    t0 = time.perf_counter()
+    """The median time of `reps` calls, each waited for, after a compiling call that is
+    waited for too (JAX dispatches asynchronously: an unfinished warm-up call would
+    otherwise be timed with the first)."""
+    out = jax.block_until_ready(f(*args))
+    times = []
     for _ in range(reps):
-        out = f(*args)
-    jax.block_until_ready(out)
-    return (time.perf_counter() - t0) / reps, out
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(f(*args))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), out
 
 
 def main():
@@ -190,28 +219,38 @@ def main():
           f"float64: {jax.config.jax_enable_x64}")
     force0 = np.zeros(3)
 
-    # contforce: the converged reference (8x the steps), then the default solver.
+    # contforce: the converged reference (8x the default's steps), then each setting.
     reference = contforce_robot(steps=192)
     p_ref = np.asarray(reference.tip_pose(TAU, force0)[0])
-    robot = contforce_robot()
-    pose = jax.jit(lambda t, f: robot.tip_pose(t, f)[0])
-    pose_jc = jax.jit(lambda t, f: robot.tip_pose_and_jacobians(t, f))
-    t_pose, p_cf = timed(pose, jnp.asarray(TAU), jnp.asarray(force0), reps=args.reps)
-    t_pose_jc, (_, _, J, C, _) = timed(pose_jc, jnp.asarray(TAU), jnp.asarray(force0), reps=args.reps)
-    p_cf = np.asarray(p_cf)
-    log(f"contforce single calls: {t_pose * 1e3:.2f} ms, {t_pose_jc * 1e3:.2f} ms")
-
+    _, _, J_ref, C_ref, _ = reference.tip_pose_and_jacobians(TAU, force0)
+    JC_ref = np.hstack([np.asarray(J_ref[:3]), np.asarray(C_ref[:3])])
     rng = np.random.default_rng(0)
     n = args.points
     taus = jnp.asarray(TAU + rng.uniform(-1.0, 1.0, (n, 4)).clip(-TAU, None))
     d = rng.normal(size=(n, 3))
     forces = jnp.asarray(0.05 * d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(0, 1, (n, 1)) ** (1 / 3))
-    batch_pose = jax.jit(jax.vmap(lambda t, f: robot.solve(t, f)))
-    batch_jc = jax.jit(jax.vmap(lambda t, f: robot.tip_pose_and_jacobians(t, f, throw=False)))
-    b_pose, sol = timed(batch_pose, taus, forces, reps=1)
-    b_jc, _ = timed(batch_jc, taus, forces, reps=1)
-    converged = int(jnp.sum(sol.converged))
-    log(f"contforce batched: {b_pose / n * 1e3:.3f} ms, {b_jc / n * 1e3:.3f} ms per point")
+    ref_batch = jax.jit(jax.vmap(lambda t, f: reference.solve(t, f).position))(taus, forces)
+    measured = []
+    for label, kwargs in SETTINGS:
+        robot = contforce_robot(**kwargs)
+        pose = jax.jit(lambda t, f, robot=robot: robot.tip_pose(t, f)[0])
+        pose_jc = jax.jit(lambda t, f, robot=robot: robot.tip_pose_and_jacobians(t, f))
+        t_pose, p_cf = timed(pose, jnp.asarray(TAU), jnp.asarray(force0), reps=args.reps)
+        t_pose_jc, (_, _, J, C, _) = timed(pose_jc, jnp.asarray(TAU), jnp.asarray(force0), reps=args.reps)
+        batch_pose = jax.jit(jax.vmap(lambda t, f, robot=robot: robot.solve(t, f)))
+        batch_jc = jax.jit(jax.vmap(lambda t, f, robot=robot: robot.tip_pose_and_jacobians(t, f, throw=False)))
+        b_pose, sol = timed(batch_pose, taus, forces, reps=3)
+        b_jc, _ = timed(batch_jc, taus, forces, reps=3)
+        err = float(np.linalg.norm(np.asarray(sol.position) - np.asarray(ref_batch), axis=1).max())
+        converged = int(jnp.sum(sol.converged))
+        log(f"contforce, {label}: single {t_pose * 1e3:.2f} ms, {t_pose_jc * 1e3:.2f} ms; batched "
+            f"{b_pose / n * 1e3:.3f} ms, {b_jc / n * 1e3:.3f} ms per point; {converged} of {n} converged, "
+            f"Newton {int(sol.num_steps.max())} at most; max |tip - converged| {err:.1e} m over the {n} points")
+        JC_k = np.hstack([np.asarray(J[:3]), np.asarray(C[:3])])
+        log(f"  its J, C vs the converged ones: max |diff| {np.abs(JC_k - JC_ref).max():.1e} "
+            f"(largest entry {np.abs(JC_ref).max():.2g})")
+        measured.append((label, kwargs, t_pose, t_pose_jc, b_pose / n, b_jc / n, err, np.asarray(p_cf), JC_k))
+    p_cf, JC_cf = measured[0][7], measured[0][8]
 
     # plain SciPy shooting (DOP853 rtol 1e-10 + hybr), J and C by forward differences
     rod = scipy_rod()
@@ -241,11 +280,11 @@ def main():
         JC_sp[:, k], sp_ok = (p_k - p_sp) / SCIPY_FD, sp_ok + ok
     t_sp_fd = time.perf_counter() - t0
     log(f"SciPy J and C: {t_sp_fd:.2f} s")
-    JC_cf = np.hstack([np.asarray(J[:3]), np.asarray(C[:3])])
 
     print(f"\ncontforce converged tip (192 steps): {p_ref} m")
-    print(f"contforce default (24 steps): |dp| = {np.linalg.norm(p_cf - p_ref):.1e} m; "
-          f"SciPy: |dp| = {np.linalg.norm(p_sp - p_ref):.1e} m")
+    for label, _, _, _, _, _, _, p_k, _ in measured:
+        print(f"contforce, {label}: |dp| = {np.linalg.norm(p_k - p_ref):.1e} m")
+    print(f"SciPy: |dp| = {np.linalg.norm(p_sp - p_ref):.1e} m")
     print(f"SciPy forward differences: {sp_ok} of 7 perturbed solves converged to |r| <= 1e-9")
     print(f"SciPy forward-difference J, C vs contforce's exact ones: max |diff| = "
           f"{np.abs(JC_sp - JC_cf).max():.1e} (largest entry {np.abs(JC_cf).max():.2g})")
@@ -267,19 +306,20 @@ def main():
                   f"{np.abs(JC_pe - JC_cf).max():.1e} (largest entry {np.abs(JC_cf).max():.2g})")
             rows.append(("C++ peer (Eigen, RK4 100 points, LM from zero)", t_pe, t_pe + t_pe_fd))
     rows.append(("plain SciPy (DOP853 rtol 1e-10; hybr, then warm-started LM)", t_sp, t_sp + t_sp_fd))
-    rows.append(("contforce, single jitted call", t_pose, t_pose_jc))
-    rows.append((f"contforce, vmap over {n} points, per point", b_pose / n, b_jc / n))
-    print(f"\nbatched: {converged} of {n} converged")
+    for label, _, t_pose, t_pose_jc, b_pose, b_jc, err, _, _ in measured:
+        rows.append((f"contforce ({label}), one jitted call", t_pose, t_pose_jc))
+        rows.append((f"contforce ({label}), vmap over {n} points, per point (max error {err:.0e} m)", b_pose, b_jc))
     print("\n| | tip pose | pose + J + C |")
     print("|---|---|---|")
     for name, a, b in rows:
         print(f"| {name} | {a * 1e3:.3f} ms | {b * 1e3:.3f} ms |")
-    if args.peer:
-        print(f"\nratios, peer / contforce batched: tip pose {t_pe / (b_pose / n):.1f}x (target 20x), "
-              f"pose + J + C {(t_pe + t_pe_fd) / (b_jc / n):.1f}x (target 40x); "
-              f"single linearisation {t_pose_jc * 1e3:.2f} ms (target 1 ms)")
-    print(f"ratios, SciPy / contforce batched: tip pose {t_sp / (b_pose / n):.0f}x, "
-          f"pose + J + C {(t_sp + t_sp_fd) / (b_jc / n):.0f}x")
+    for label, _, t_pose, t_pose_jc, b_pose, b_jc, _, _, _ in measured:
+        if args.peer:
+            print(f"\n{label}: ratios, peer / contforce batched: tip pose {t_pe / b_pose:.1f}x (target 20x), "
+                  f"pose + J + C {(t_pe + t_pe_fd) / b_jc:.1f}x (target 40x); "
+                  f"single linearisation {t_pose_jc * 1e3:.2f} ms (target 1 ms)")
+        print(f"{label}: ratios, SciPy / contforce batched: tip pose {t_sp / b_pose:.0f}x, "
+              f"pose + J + C {(t_sp + t_sp_fd) / b_jc:.0f}x")
 
 
 if __name__ == "__main__":

@@ -273,6 +273,27 @@ def test_grad_equals_jacfwd_and_parameter_derivatives():
     np.testing.assert_allclose(g_len, (plus - minus) / (2 * h), rtol=1e-6)
 
 
+def test_second_derivatives_match_central_differences():
+    """`jax.grad` of a function of J and C (a sensor design's objective) is exact: the
+    implicit-function-theorem rule is itself differentiated (the root's own rule),
+    checked against central differences of J and C."""
+    W = jnp.asarray(np.random.default_rng(3).normal(size=(6, 10)))
+
+    def objective(tau, force):
+        _, _, J, C, _ = DEFAULT.tip_pose_and_jacobians(tau, force, jnp.asarray(M), load="wrench")
+        return jnp.sum(W * jnp.concatenate([J, C], axis=1))
+
+    g_tau, g_F = jax.grad(objective, argnums=(0, 1))(jnp.asarray(TAU4), jnp.asarray(F))
+    for k in range(4):
+        e = np.zeros(4); e[k] = h = 1e-4
+        fd = (objective(jnp.asarray(TAU4 + e), jnp.asarray(F)) - objective(jnp.asarray(TAU4 - e), jnp.asarray(F))) / (2 * h)
+        np.testing.assert_allclose(g_tau[k], fd, rtol=1e-6, atol=1e-6)
+    for k in range(3):
+        e = np.zeros(3); e[k] = h = 1e-5
+        fd = (objective(jnp.asarray(TAU4), jnp.asarray(F + e)) - objective(jnp.asarray(TAU4), jnp.asarray(F - e))) / (2 * h)
+        np.testing.assert_allclose(g_F[k], fd, rtol=1e-6, atol=1e-5)
+
+
 # ---------------------------------------------------------------------------------------
 # The envelope and failures
 
@@ -347,6 +368,21 @@ def test_bad_inputs_raise():
         Tendon.straight([RHO, 0.0], end=-1.0)
     with pytest.raises(ValueError, match="jacobian_steps"):
         SpatialSolver(jacobian_steps=0)
+    with pytest.raises(ValueError, match="jacobian_solver"):
+        SpatialSolver(jacobian_solver="tsit5")
+
+
+def test_a_coarse_newton_slope_leaves_the_root_unchanged():
+    """Newton's slope from one step of another solver (`jacobian_steps`,
+    `jacobian_solver`) changes how Newton converges, never where: the same base wrench,
+    tip and residual as the exact slope's solve."""
+    coarse = SpatialTendonRobot(solver=SpatialSolver(jacobian_steps=1, jacobian_solver=cf.UnrolledRungeKutta()))
+    exact = solve(DEFAULT, TAU4, F, M)
+    sol = solve(coarse, TAU4, F, M)
+    assert bool(sol.converged) and int(sol.num_steps) > int(exact.num_steps)
+    np.testing.assert_allclose(sol.position, exact.position, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sol.base_wrench, exact.base_wrench, rtol=0, atol=1e-10)
+    assert float(jnp.abs(sol.residual).max()) <= 1e-10
 
 
 # ---------------------------------------------------------------------------------------

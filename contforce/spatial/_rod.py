@@ -20,9 +20,10 @@ Design (the planar solver's, in 3-D):
   which make the jump a small implicit equation solved by Newton in-line.
 - The root find is optimistix's Newton on the tip wrench mismatch (world frame),
   started from the base wrench of the rod's global balance evaluated on its unloaded
-  constant-curvature shape. Its derivative is the implicit function theorem
-  (optimistix's `ImplicitAdjoint`), in forward and reverse mode, never through the
-  iterations; everything integrated at the root is differentiable in both modes.
+  constant-curvature shape. Its derivative is the implicit function theorem (custom
+  JVP rules on the root and on the solution), in forward and reverse mode and to any
+  order, never through the iterations; the tip force and moment's columns cost no
+  integration (they enter only the tip's boundary condition).
 """
 
 from __future__ import annotations
@@ -81,6 +82,10 @@ class SpatialSolver(eqx.Module):
         yet: vmapped over 1000 random envelope points of the two-segment robot at once
         it has been seen to stall (the process idle, no result), which is not
         understood; batches of 250 or 500, and the exact slope, run normally.
+    - `jacobian_solver`: the fixed-step solver of that coarser integration; default
+        `None`, `ode_solver`. A cheaper one (say Tsit5 when `ode_solver` is of higher
+        order) makes Newton's slope cheaper still; the root and its derivatives are
+        unchanged.
 
     The defaults favour compile time (a Monte Carlo compiles once and runs wide
     batches). A real-time loop compiles once and then runs one step at a time: there
@@ -99,6 +104,7 @@ class SpatialSolver(eqx.Module):
     max_newton_steps: int = eqx.field(static=True, default=30)
     kink_iterations: int = eqx.field(static=True, default=3)
     jacobian_steps: int | None = eqx.field(static=True, default=None)
+    jacobian_solver: dfx.AbstractSolver | None = None
 
     def __check_init__(self):
         for name in ("steps", "min_piece_steps", "max_newton_steps"):
@@ -108,6 +114,11 @@ class SpatialSolver(eqx.Module):
             raise ValueError("SpatialSolver: jacobian_steps must be >= 1 or None")
         if self.kink_iterations < 0:
             raise ValueError("SpatialSolver: kink_iterations must be >= 0")
+        for name in ("ode_solver", "jacobian_solver"):
+            value = getattr(self, name)
+            if not (isinstance(value, dfx.AbstractSolver) or (value is None and name == "jacobian_solver")):
+                raise ValueError(f"SpatialSolver: {name} must be a diffrax solver (such as "
+                                 f"contforce.UnrolledRungeKutta()), got {value!r}")
 
 
 class SpatialRodSolution(eqx.Module):
@@ -607,11 +618,12 @@ def _outputs(x0, params, static: _Static):
 
 def _residual_and_slope(x0, params, static):
     """The residual and Newton's 6×6 slope in the base wrench: the Jacobian of the
-    residual integrated on the coarser `slope_pieces`, from one vmapped forward-mode
-    pass. Its error only slows Newton's convergence (from quadratic to fast linear;
-    the residual itself is exact), and it costs a fraction of the exact one. With
-    `jacobian_steps=None` the slope is exact and the primal is shared with it."""
-    if static.slope_pieces == static.pieces:
+    residual integrated on the coarser `slope_pieces` (by `jacobian_solver`, if set),
+    from one vmapped forward-mode pass. Its error only slows Newton's convergence (from
+    quadratic to fast linear; the residual itself is exact), and it costs a fraction of
+    the exact one. With `jacobian_steps=None` and no `jacobian_solver` the slope is
+    exact and the primal is shared with it."""
+    if static.slope_pieces == static.pieces and static.solver.jacobian_solver is None:
 
         def residual(x):
             r = _outputs(x, params, static)[0][0]
@@ -621,6 +633,9 @@ def _residual_and_slope(x0, params, static):
         return r, J
     r = _outputs(x0, params, static)[0][0]
     coarse = static._replace(pieces=static.slope_pieces)
+    if static.solver.jacobian_solver is not None:
+        coarse = coarse._replace(solver=eqx.tree_at(lambda v: v.ode_solver, static.solver,
+                                                    static.solver.jacobian_solver))
     J = jax.jacfwd(lambda x: _outputs(x, params, coarse)[0][0])(x0)
     return r, J
 
@@ -664,38 +679,97 @@ def _root(static: _Static, params, guess):
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _base_wrench(static: _Static, params, guess):
+    """`(x*, newton_result, num_steps)`: the root alone, differentiated by the implicit
+    function theorem (so that the rule of `_solve_at_root`, which uses x*, is itself
+    differentiable: second derivatives, `jax.grad` of a function of J and C)."""
+    return _root(static, params, guess)
+
+
+def _base_wrench_jvp(static, primals, tangents):
+    params, guess = primals
+    params_dot, _ = tangents
+    x, result, num_steps = _base_wrench(static, params, jax.lax.stop_gradient(guess))
+    _, (x_dot, _) = _tangents_at(static, params, params_dot, x)
+    return (x, result, num_steps), (x_dot, *_float0((result, num_steps)))
+
+
+_base_wrench.defjvp(_base_wrench_jvp, symbolic_zeros=True)
+
+
+@ft.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _solve_at_root(static: _Static, params, guess):
     """`(x*, (residual, p, R, samples), ok, newton_result, num_steps)`: the root and the
     rod integrated at it. Differentiated by the implicit function theorem."""
-    x, result, num_steps = _root(static, params, guess)
+    x, result, num_steps = _base_wrench(static, params, guess)
     outputs, ok = _outputs(x, params, static)
     return x, outputs, ok, result, num_steps
 
 
-@_solve_at_root.defjvp
-def _solve_at_root_jvp(static, primals, tangents):
+def _is_zero(t):
+    return isinstance(t, SymbolicZero)
+
+
+def _all_zero(tree):
+    return all(_is_zero(t) for t in jax.tree_util.tree_leaves(tree, is_leaf=_is_zero))
+
+
+def _tangents_at(static, params, params_dot, x):
     r"""The implicit function theorem at the root $x^*$ of $r(x, \theta) = 0$:
     $\dot x = -r_x^{-1} r_\theta \dot\theta$, and every output $y(x, \theta)$ moves by
-    $y_\theta\dot\theta + y_x \dot x$. The slopes in $x$ come from one vmapped
-    forward pass (shared by all tangent directions), the parameter tangents from one
-    forward pass; the rule is linear in $\dot\theta$ and differentiable again (reverse
-    mode, higher orders), and never differentiates Newton's iterations."""
-    params, guess = primals
-    params_dot, _ = tangents
-    x, result, num_steps = _root(static, params, jax.lax.stop_gradient(guess))
-    x = jax.lax.stop_gradient(x)
+    $y_\theta\dot\theta + y_x \dot x$. Returns `((outputs, ok), (x_dot, outputs_dot))`.
 
-    def outputs(x_):
-        out, ok = _outputs(x_, params, static)
+    The slopes in $x$ and in the tensions come from one vmapped forward pass (10
+    directions for four tendons), computed once whatever the number of tangent
+    directions (a Jacobian's columns are then matrix products); the tip force and
+    moment enter only the tip's boundary condition ($r_F = -[I; 0]$, $r_M = -[0; I]$,
+    nothing integrated depends on them), so their columns cost no integration; the
+    robot's parameters, point forces and distributed loads (when differentiated) take
+    one more forward pass. The rule is linear in $\dot\theta$ and differentiable again
+    (reverse mode, higher orders: $x^*$ comes from `_base_wrench`, differentiable by the
+    same rule), and never differentiates Newton's iterations."""
+    robot, rod, tensions, loads = params
+    robot_dot, rod_dot, tensions_dot, loads_dot = params_dot
+    with_tensions = not _is_zero(tensions_dot)
+    n = x.shape[0]
+
+    def outputs(z):
+        t = z[n:] if with_tensions else tensions
+        out, ok = _outputs(z[:n], (robot, rod, t, loads), static)
         return out, (out, ok)
 
-    slopes, (out, ok) = jax.jacfwd(outputs, has_aux=True)(x)
-    _, out_p = jax.jvp(lambda p: _outputs(x, p, static)[0], (params,), (_instantiate(params_dot, params),))
-    x_dot = -jnp.linalg.solve(slopes[0], out_p[0])
-    out_dot = jax.tree_util.tree_map(lambda yp, yx: yp + yx @ x_dot, out_p, slopes)
+    z = jnp.concatenate([x, tensions]) if with_tensions else x
+    slopes, (out, ok) = jax.jacfwd(outputs, has_aux=True)(z)
+    out_x = jax.tree_util.tree_map(lambda y: y[..., :n], slopes)
+    out_p = jax.tree_util.tree_map(jnp.zeros_like, out)
+    if with_tensions:
+        out_p = jax.tree_util.tree_map(lambda acc, y: acc + y[..., n:] @ tensions_dot, out_p, slopes)
+    # Everything else that is differentiated (the robot's parameters, point forces, the
+    # distributed load): one forward pass.
+    if not _all_zero((robot_dot, rod_dot, loads_dot.point_forces, loads_dot.distributed)):
+        dot = (robot_dot, rod_dot, jnp.zeros_like(tensions),
+               loads_dot._replace(force=jnp.zeros_like(loads.force), moment=jnp.zeros_like(loads.moment)))
+        _, o = jax.jvp(lambda p: _outputs(x, p, static)[0], (params,), (_instantiate(dot, params),))
+        out_p = jax.tree_util.tree_map(jnp.add, out_p, o)
+    # The tip force and moment: the residual is [R n_b - F; R m_b - M] at the tip.
+    if not (_is_zero(loads_dot.force) and _is_zero(loads_dot.moment)):
+        tip = [jnp.zeros(3, x.dtype) if _is_zero(t) else t for t in (loads_dot.force, loads_dot.moment)]
+        out_p = (out_p[0] - jnp.concatenate(tip), *out_p[1:])
+    x_dot = -jnp.linalg.solve(out_x[0], out_p[0])
+    out_dot = jax.tree_util.tree_map(lambda yp, yx: yp + yx @ x_dot, out_p, out_x)
+    return (out, ok), (x_dot, out_dot)
+
+
+def _solve_at_root_jvp(static, primals, tangents):
+    params, guess = primals
+    params_dot, _ = tangents
+    x, result, num_steps = _base_wrench(static, params, jax.lax.stop_gradient(guess))
+    (out, ok), (x_dot, out_dot) = _tangents_at(static, params, params_dot, x)
     primal = (x, out, ok, result, num_steps)
-    tangent = (x_dot, out_dot, *_float0((ok, result, num_steps)))
-    return primal, tangent
+    return primal, (x_dot, out_dot, *_float0((ok, result, num_steps)))
+
+
+_solve_at_root.defjvp(_solve_at_root_jvp, symbolic_zeros=True)
 
 
 def _float0(xs):
