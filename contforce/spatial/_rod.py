@@ -114,9 +114,9 @@ class SpatialSolver(eqx.Module):
             raise ValueError("SpatialSolver: jacobian_steps must be >= 1 or None")
         if self.kink_iterations < 0:
             raise ValueError("SpatialSolver: kink_iterations must be >= 0")
-        for name in ("ode_solver", "jacobian_solver"):
-            value = getattr(self, name)
-            if not (isinstance(value, dfx.AbstractSolver) or (value is None and name == "jacobian_solver")):
+        for name, value, optional in (("ode_solver", self.ode_solver, False),
+                                      ("jacobian_solver", self.jacobian_solver, True)):
+            if not (isinstance(value, dfx.AbstractSolver) or (optional and value is None)):
                 raise ValueError(f"SpatialSolver: {name} must be a diffrax solver (such as "
                                  f"contforce.UnrolledRungeKutta()), got {value!r}")
 
