@@ -250,7 +250,7 @@ def main():
         log(f"  its J, C vs the converged ones: max |diff| {np.abs(JC_k - JC_ref).max():.1e} "
             f"(largest entry {np.abs(JC_ref).max():.2g})")
         measured.append((label, kwargs, t_pose, t_pose_jc, b_pose / n, b_jc / n, err, np.asarray(p_cf), JC_k))
-    p_cf, JC_cf = measured[0][7], measured[0][8]
+    JC_cf = measured[0][8]  # the default's integrator: compared with SciPy's and the peer's J, C
 
     # plain SciPy shooting (DOP853 rtol 1e-10 + hybr), J and C by forward differences
     rod = scipy_rod()
@@ -313,7 +313,7 @@ def main():
     print("|---|---|---|")
     for name, a, b in rows:
         print(f"| {name} | {a * 1e3:.3f} ms | {b * 1e3:.3f} ms |")
-    for label, _, t_pose, t_pose_jc, b_pose, b_jc, _, _, _ in measured:
+    for label, _, _, t_pose_jc, b_pose, b_jc, _, _, _ in measured:
         if args.peer:
             print(f"\n{label}: ratios, peer / contforce batched: tip pose {t_pe / b_pose:.1f}x (target 20x), "
                   f"pose + J + C {(t_pe + t_pe_fd) / b_jc:.1f}x (target 40x); "
