@@ -12,13 +12,39 @@ more than the step itself on a busy 2-core machine. The flag that runs calls inl
 `jax_cpu_enable_async_dispatch`, is read once, when JAX's CPU backend starts, so each
 setting is measured in its own process.
 
-Run:  python benchmarks/bench_latency.py [--dispatch both|async|sync] [--repeats 20]
+XLA's CPU runtime also runs the kernels of one call on a pool of threads, one per CPU
+the process may use, handing each small kernel to whichever thread is free: for a
+batch of one, that hand-off between cores is most of the time. A real-time loop pins
+its process to one core before JAX starts (`taskset -c 0 python ...`, or
+`os.sched_setaffinity(0, {0})` first thing, as `--cores 1` does here): XLA then sizes
+its pool to that core and runs each call on it (`use_cores`).
+
+Run:  python benchmarks/bench_latency.py [--dispatch all|async|sync|pinned] [--repeats 20]
 """
 
 import argparse
+import os
 import subprocess
 import sys
 import time
+
+
+def use_cores(cores: int | None) -> None:
+    """Restrict this process to its first `cores` CPUs (None: leave it alone). XLA sizes
+    its CPU thread pool by the process's CPU affinity when its backend starts, so this
+    must run before the first JAX computation; it raises if that has already run."""
+    if cores is None:
+        return
+    if cores < 1:
+        raise SystemExit(f"--cores must be >= 1, got {cores}")
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        raise RuntimeError("use_cores: JAX's backend has already started; call it before the first computation")
+    allowed = sorted(os.sched_getaffinity(0))
+    if cores > len(allowed):
+        raise SystemExit(f"--cores {cores}: this process may use only {len(allowed)} CPUs")
+    os.sched_setaffinity(0, allowed[:cores])
 
 
 def step_times(filt, model, zs, repeats: int):
@@ -43,9 +69,11 @@ def step_times(filt, model, zs, repeats: int):
 def measure(dispatch: str, repeats: int) -> None:
     import jax
 
-    if dispatch == "sync":
+    if dispatch in ("sync", "pinned"):
         # Before the first computation: the CPU backend reads it when it starts.
         jax.config.update("jax_cpu_enable_async_dispatch", False)
+    if dispatch == "pinned":
+        use_cores(1)
     import jax.numpy as jnp
     import numpy as np
 
@@ -65,8 +93,8 @@ def measure(dispatch: str, repeats: int) -> None:
         "iterated EKF (3 iterations)": cf.IteratedEKF(Q, W_tau, W_F),
         "UKF": cf.UnscentedKF(Q, W_tau, W_F),
     }
-    print(f"dispatch: {dispatch} (jax_cpu_enable_async_dispatch={dispatch != 'sync'}), "
-          f"device: {jax.devices()[0].device_kind}, jax {jax.__version__}")
+    print(f"dispatch: {dispatch} (jax_cpu_enable_async_dispatch={dispatch == 'async'}, "
+          f"CPUs {sorted(os.sched_getaffinity(0))}), device: {jax.devices()[0].device_kind}, jax {jax.__version__}")
     print("| filter | median µs | 90th percentile µs | 99th percentile µs |")
     print("|---|---|---|---|")
     for name, filt in filters.items():
@@ -93,13 +121,14 @@ def measure(dispatch: str, repeats: int) -> None:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dispatch", choices=["both", "async", "sync"], default="both")
+    parser.add_argument("--dispatch", choices=["all", "async", "sync", "pinned"], default="all",
+                        help="pinned: sync, the process on one core")
     parser.add_argument("--repeats", type=int, default=20, help="runs over the 100 steps")
     args = parser.parse_args()
-    if args.dispatch != "both":
+    if args.dispatch != "all":
         measure(args.dispatch, args.repeats)
         return
-    for dispatch in ("async", "sync"):
+    for dispatch in ("async", "sync", "pinned"):
         subprocess.run(
             [sys.executable, __file__, "--dispatch", dispatch, "--repeats", str(args.repeats)],
             check=True,

@@ -12,7 +12,11 @@ W_F = (2 mN)²; the jump-test EKFs with W_F = 0 or (0.3 mN)² and 30 candidate j
 times. Throughput: trial-steps per second of a second (compiled) Monte Carlo run, for
 the paper EKF, the jump-test EKF and the adaptive window.
 
-Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...] [--dispatch sync]
+Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...] [--dispatch sync] [--cores 1]
+
+`--cores 1` pins the process to one core before JAX starts, as a real-time loop would
+(benchmarks/bench_latency.py: XLA's CPU runtime then runs each call's kernels on that
+core instead of handing them between threads); the Monte Carlo rows then use one core.
 """
 
 import argparse
@@ -22,7 +26,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from bench_latency import step_times  # benchmarks/ is on the path when run as a script
+from bench_latency import step_times, use_cores  # benchmarks/ is on the path when run as a script
 
 import contforce as cf
 from contforce.spatial import spatial_test1, spatial_test2
@@ -39,7 +43,9 @@ def main():
     parser.add_argument("--dispatch", choices=("async", "sync"), default="async",
                         help="JAX's CPU dispatch (sync: each call runs inline, as a real-time loop wants; "
                         "see benchmarks/bench_latency.py)")
+    parser.add_argument("--cores", type=int, help="run on this many cores (before JAX starts; default all)")
     args = parser.parse_args()
+    use_cores(args.cores)
     if args.dispatch == "sync":
         # Before the first computation: the CPU backend reads it when it starts.
         jax.config.update("jax_cpu_enable_async_dispatch", False)

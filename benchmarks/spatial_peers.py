@@ -4,6 +4,11 @@ shooting, and contforce (jit + vmap).
 
 Run:  python benchmarks/spatial_peers.py --peer PATH [--points 4096] [--reps 20]
 
+The single-call latency (one jitted call for one point, as a real-time loop makes) is
+measured twice: in this process, and in a child process pinned to one core before JAX
+starts (`bench_latency.use_cores`; XLA then runs each call's small kernels on that
+core instead of handing them between threads, which is most of a single call's time).
+
 PATH is a checkout of https://github.com/JohnDTill/ContinuumRobotExamples (a work
 tree, or a bare git directory: its `Library/` and `01_Statics/` are read with
 `git archive`). Nothing is downloaded. Without `--peer` the C++ rows are left out.
@@ -24,6 +29,7 @@ point count), the times, and the ratios the README reports.
 """
 
 import argparse
+import json
 import os
 import platform
 import re
@@ -40,6 +46,7 @@ import numpy as np
 import optimistix as optx
 from scipy.optimize import root
 
+from bench_latency import use_cores  # benchmarks/ is on the path when run as a script
 from contforce import UnrolledRungeKutta
 from contforce.spatial import SpatialSolver, SpatialTendonRobot, Tendon
 
@@ -208,13 +215,56 @@ def timed(f, *args, reps):
     return float(np.median(times)), out
 
 
+def single_calls(robot, reps):
+    """Seconds of each of `reps` single jitted calls (one point, waited for) of the tip
+    pose and of pose + J + C, after a compiling call of each."""
+    tau, force = jnp.asarray(TAU), jnp.zeros(3)
+    out = []
+    for f in (jax.jit(lambda t, f: robot.tip_pose(t, f)[0]),
+              jax.jit(lambda t, f: robot.tip_pose_and_jacobians(t, f)[:4])):
+        jax.block_until_ready(f(tau, force))
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(tau, force))
+            times.append(time.perf_counter() - t0)
+        out.append(np.asarray(times))
+    return out
+
+
+def latency_only(reps):
+    """The child process's job: each setting's single-call times, one JSON line each."""
+    for label, kwargs in SETTINGS:
+        pose, pose_jc = single_calls(contforce_robot(**kwargs), reps)
+        print("LATENCY " + json.dumps(dict(label=label, pose=pose.tolist(), pose_jc=pose_jc.tolist())), flush=True)
+
+
+def pinned_latency(reps):
+    """Each setting's single-call times in a child process pinned to one core."""
+    out = subprocess.run([sys.executable, __file__, "--latency-only", "--cores", "1", "--single-reps", str(reps)],
+                         check=True, capture_output=True, text=True).stdout
+    rows = [json.loads(line[len("LATENCY "):]) for line in out.splitlines() if line.startswith("LATENCY ")]
+    return {r["label"]: (np.asarray(r["pose"]), np.asarray(r["pose_jc"])) for r in rows}
+
+
+def ms(times):
+    return f"{np.median(times) * 1e3:.2f} ms (90th percentile {np.percentile(times, 90) * 1e3:.2f})"
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--peer", type=Path, help="a checkout (or bare git dir) of ContinuumRobotExamples")
     parser.add_argument("--points", type=int, default=4096, help="contforce batch size")
     parser.add_argument("--reps", type=int, default=20)
+    parser.add_argument("--single-reps", type=int, default=500, help="single calls timed per setting")
     parser.add_argument("--scipy-reps", type=int, default=2)
+    parser.add_argument("--cores", type=int, help="run on this many cores (before JAX starts; default all)")
+    parser.add_argument("--latency-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    use_cores(args.cores)
+    if args.latency_only:
+        latency_only(args.single_reps)
+        return
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}, "
           f"float64: {jax.config.jax_enable_x64}")
     force0 = np.zeros(3)
@@ -233,17 +283,16 @@ def main():
     measured = []
     for label, kwargs in SETTINGS:
         robot = contforce_robot(**kwargs)
-        pose = jax.jit(lambda t, f, robot=robot: robot.tip_pose(t, f)[0])
-        pose_jc = jax.jit(lambda t, f, robot=robot: robot.tip_pose_and_jacobians(t, f))
-        t_pose, p_cf = timed(pose, jnp.asarray(TAU), jnp.asarray(force0), reps=args.reps)
-        t_pose_jc, (_, _, J, C, _) = timed(pose_jc, jnp.asarray(TAU), jnp.asarray(force0), reps=args.reps)
+        p_cf = robot.tip_pose(TAU, force0)[0]
+        _, _, J, C, _ = robot.tip_pose_and_jacobians(TAU, force0)
+        t_pose, t_pose_jc = single_calls(robot, args.single_reps)
         batch_pose = jax.jit(jax.vmap(lambda t, f, robot=robot: robot.solve(t, f)))
         batch_jc = jax.jit(jax.vmap(lambda t, f, robot=robot: robot.tip_pose_and_jacobians(t, f, throw=False)))
         b_pose, sol = timed(batch_pose, taus, forces, reps=3)
         b_jc, _ = timed(batch_jc, taus, forces, reps=3)
         err = float(np.linalg.norm(np.asarray(sol.position) - np.asarray(ref_batch), axis=1).max())
         converged = int(jnp.sum(sol.converged))
-        log(f"contforce, {label}: single {t_pose * 1e3:.2f} ms, {t_pose_jc * 1e3:.2f} ms; batched "
+        log(f"contforce, {label}: single {ms(t_pose)}, {ms(t_pose_jc)}; batched "
             f"{b_pose / n * 1e3:.3f} ms, {b_jc / n * 1e3:.3f} ms per point; {converged} of {n} converged, "
             f"Newton {int(sol.num_steps.max())} at most; max |tip - converged| {err:.1e} m over the {n} points")
         JC_k = np.hstack([np.asarray(J[:3]), np.asarray(C[:3])])
@@ -251,6 +300,9 @@ def main():
             f"(largest entry {np.abs(JC_ref).max():.2g})")
         measured.append((label, kwargs, t_pose, t_pose_jc, b_pose / n, b_jc / n, err, np.asarray(p_cf), JC_k))
     JC_cf = measured[0][8]  # the default's integrator: compared with SciPy's and the peer's J, C
+    pinned = pinned_latency(args.single_reps)
+    for label, (pose, pose_jc) in pinned.items():
+        log(f"contforce, {label}, one core (pinned process): single {ms(pose)}, {ms(pose_jc)}")
 
     # plain SciPy shooting (DOP853 rtol 1e-10 + hybr), J and C by forward differences
     rod = scipy_rod()
@@ -307,7 +359,9 @@ def main():
             rows.append(("C++ peer (Eigen, RK4 100 points, LM from zero)", t_pe, t_pe + t_pe_fd))
     rows.append(("plain SciPy (DOP853 rtol 1e-10; hybr, then warm-started LM)", t_sp, t_sp + t_sp_fd))
     for label, _, t_pose, t_pose_jc, b_pose, b_jc, err, _, _ in measured:
-        rows.append((f"contforce ({label}), one jitted call", t_pose, t_pose_jc))
+        rows.append((f"contforce ({label}), one jitted call", np.median(t_pose), np.median(t_pose_jc)))
+        rows.append((f"contforce ({label}), one jitted call, process pinned to one core",
+                     np.median(pinned[label][0]), np.median(pinned[label][1])))
         rows.append((f"contforce ({label}), vmap over {n} points, per point (max error {err:.0e} m)", b_pose, b_jc))
     print("\n| | tip pose | pose + J + C |")
     print("|---|---|---|")
@@ -317,7 +371,8 @@ def main():
         if args.peer:
             print(f"\n{label}: ratios, peer / contforce batched: tip pose {t_pe / b_pose:.1f}x (target 20x), "
                   f"pose + J + C {(t_pe + t_pe_fd) / b_jc:.1f}x (target 40x); "
-                  f"single linearisation {t_pose_jc * 1e3:.2f} ms (target 1 ms)")
+                  f"single linearisation {ms(t_pose_jc)}, pinned to one core {ms(pinned[label][1])} "
+                  f"(target 1 ms)")
         print(f"{label}: ratios, SciPy / contforce batched: tip pose {t_sp / b_pose:.0f}x, "
               f"pose + J + C {(t_sp + t_sp_fd) / b_jc:.0f}x")
 
