@@ -95,6 +95,10 @@ class SpatialSolver(eqx.Module):
     within 1e-9 m of the converged solution over the default robot's envelope (8e-10 m
     at most over 300 random points; a 1 mm pose sensor cannot tell), and 2000 random
     envelope points of the default and the two-segment robot still all converge.
+    Such a loop should also pin its process to one core before JAX starts (`taskset -c
+    0`, or `os.sched_setaffinity(0, {0})` first thing): XLA sizes its CPU thread pool
+    by the process's CPUs, and for one point the pool's coordination costs more than
+    the arithmetic (the step then takes 1.8 ms; README, "One core for one call").
     """
 
     ode_solver: dfx.AbstractSolver = LoopedRungeKutta()
