@@ -12,12 +12,12 @@ more than the step itself on a busy 2-core machine. The flag that runs calls inl
 `jax_cpu_enable_async_dispatch`, is read once, when JAX's CPU backend starts, so each
 setting is measured in its own process.
 
-XLA's CPU runtime also runs the kernels of one call on a pool of threads, one per CPU
-the process may use, handing each small kernel to whichever thread is free: for a
-batch of one, that hand-off between cores is most of the time. A real-time loop pins
-its process to one core before JAX starts (`taskset -c 0 python ...`, or
-`os.sched_setaffinity(0, {0})` first thing, as `--cores 1` does here): XLA then sizes
-its pool to that core and runs each call on it (`use_cores`).
+XLA's CPU runtime also runs the kernels of one call on a pool of threads sized, when
+the backend starts, by the CPUs the process may use; for a batch of one, coordinating
+that pool costs more than the arithmetic of a large program (the spatial rod: README,
+"One core for one call"). A real-time loop pins its process to one core before JAX
+starts (`taskset -c 0 python ...`, or `os.sched_setaffinity(0, {0})` first thing, as
+`--dispatch pinned` does here with `use_cores`).
 
 Run:  python benchmarks/bench_latency.py [--dispatch all|async|sync|pinned] [--repeats 20]
 """

@@ -15,8 +15,8 @@ the paper EKF, the jump-test EKF and the adaptive window.
 Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...] [--dispatch sync] [--cores 1]
 
 `--cores 1` pins the process to one core before JAX starts, as a real-time loop would
-(benchmarks/bench_latency.py: XLA's CPU runtime then runs each call's kernels on that
-core instead of handing them between threads); the Monte Carlo rows then use one core.
+(benchmarks/bench_latency.py: XLA's CPU runtime then sizes its thread pool to that
+core, which a single call gains from); the Monte Carlo rows then use one core.
 """
 
 import argparse

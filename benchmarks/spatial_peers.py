@@ -6,8 +6,8 @@ Run:  python benchmarks/spatial_peers.py --peer PATH [--points 4096] [--reps 20]
 
 The single-call latency (one jitted call for one point, as a real-time loop makes) is
 measured twice: in this process, and in a child process pinned to one core before JAX
-starts (`bench_latency.use_cores`; XLA then runs each call's small kernels on that
-core instead of handing them between threads, which is most of a single call's time).
+starts (`bench_latency.use_cores`; XLA then sizes its CPU thread pool to that core,
+and coordinating a larger pool is most of a single call's time).
 
 PATH is a checkout of https://github.com/JohnDTill/ContinuumRobotExamples (a work
 tree, or a bare git directory: its `Library/` and `01_Statics/` are read with
