@@ -202,40 +202,37 @@ def log(msg):
     print(f"[{time.perf_counter() - START:6.0f} s] {msg}", flush=True)
 
 
-def timed(f, *args, reps):
-    """The median time of `reps` calls, each waited for, after a compiling call that is
-    waited for too (JAX dispatches asynchronously: an unfinished warm-up call would
-    otherwise be timed with the first)."""
+def call_times(f, *args, reps):
+    """The seconds of each of `reps` calls, each waited for, after a compiling call
+    that is waited for too (JAX dispatches asynchronously: an unfinished warm-up call
+    would otherwise be timed with the first); and the last call's output."""
     out = jax.block_until_ready(f(*args))
     times = []
     for _ in range(reps):
         t0 = time.perf_counter()
         out = jax.block_until_ready(f(*args))
         times.append(time.perf_counter() - t0)
+    return np.asarray(times), out
+
+
+def timed(f, *args, reps):
+    """The median of `call_times`, and the output."""
+    times, out = call_times(f, *args, reps=reps)
     return float(np.median(times)), out
 
 
 def single_calls(robot, reps):
-    """Seconds of each of `reps` single jitted calls (one point, waited for) of the tip
-    pose and of pose + J + C, after a compiling call of each."""
+    """`call_times` of single jitted calls (one point) of the tip pose and of pose +
+    J + C at the benchmark's load: `((times, p), (times, (p, R, J, C)))`."""
     tau, force = jnp.asarray(TAU), jnp.zeros(3)
-    out = []
-    for f in (jax.jit(lambda t, f: robot.tip_pose(t, f)[0]),
-              jax.jit(lambda t, f: robot.tip_pose_and_jacobians(t, f)[:4])):
-        jax.block_until_ready(f(tau, force))
-        times = []
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            jax.block_until_ready(f(tau, force))
-            times.append(time.perf_counter() - t0)
-        out.append(np.asarray(times))
-    return out
+    return (call_times(jax.jit(lambda t, f: robot.tip_pose(t, f)[0]), tau, force, reps=reps),
+            call_times(jax.jit(lambda t, f: robot.tip_pose_and_jacobians(t, f)[:4]), tau, force, reps=reps))
 
 
 def latency_only(reps):
     """The child process's job: each setting's single-call times, one JSON line each."""
     for label, kwargs in SETTINGS:
-        pose, pose_jc = single_calls(contforce_robot(**kwargs), reps)
+        (pose, _), (pose_jc, _) = single_calls(contforce_robot(**kwargs), reps)
         print("LATENCY " + json.dumps(dict(label=label, pose=pose.tolist(), pose_jc=pose_jc.tolist())), flush=True)
 
 
@@ -283,9 +280,7 @@ def main():
     measured = []
     for label, kwargs in SETTINGS:
         robot = contforce_robot(**kwargs)
-        p_cf = robot.tip_pose(TAU, force0)[0]
-        _, _, J, C, _ = robot.tip_pose_and_jacobians(TAU, force0)
-        t_pose, t_pose_jc = single_calls(robot, args.single_reps)
+        (t_pose, p_cf), (t_pose_jc, (_, _, J, C)) = single_calls(robot, args.single_reps)
         batch_pose = jax.jit(jax.vmap(lambda t, f, robot=robot: robot.solve(t, f)))
         batch_jc = jax.jit(jax.vmap(lambda t, f, robot=robot: robot.tip_pose_and_jacobians(t, f, throw=False)))
         b_pose, sol = timed(batch_pose, taus, forces, reps=3)
