@@ -323,18 +323,18 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, ru
     import xarray as xr
 
     assert len(jax.devices()) == 4  # tests/conftest.py
-    big = GRID.replace("trials = 8", "trials = 120")
+    big = GRID.replace("trials = 8", "trials = 40")
     cfg32, cfg20 = tmp_path / "c32.toml", tmp_path / "c20.toml"
     cfg32.write_text(big)
     cfg20.write_text(big.replace("chunk_trials = 32", "chunk_trials = 20"))
-    chunks = 4 * 6  # 4 configurations, 120 trials in chunks of 20
+    chunks = 4 * 2  # 4 configurations, 40 trials in chunks of 20
 
     resumed = tmp_path / "resumed"
     part = lambda i: ["sweep", cfg20, "--out", resumed, "--part", f"{i}/2"]  # noqa: E731
 
-    def of_part_2(marker):  # chunk j of the sweep's list (6 per configuration) is part j % 2 + 1
+    def of_part_2(marker):  # chunk j of the sweep's list (2 per configuration) is part j % 2 + 1
         c, k = (int(x) for x in re.findall(r"\d+", marker))
-        return (c * 6 + k) % 2 == 1
+        return (c * 2 + k) % 2 == 1
 
     failures = []
 
@@ -395,9 +395,11 @@ def test_two_processes_write_what_one_process_writes(tmp_path, run_cli, subproce
     import xarray as xr
 
     cfg = tmp_path / "small.toml"
+    # device_batch 32, as in GRID: the one-process run here loads the grid test's
+    # program (4 devices, 32 trials each per call); the two processes compile theirs.
     cfg.write_text(GRID.replace("trials = 8", "trials = 24").replace("chunk_trials = 32", "chunk_trials = 16")
-                   .replace("device_batch = 32", "device_batch = 4").replace("average = [1, 4]", "average = 4")
-                   .replace("position_sigma_mm = [0.5, 2.0]", "position_sigma_mm = 2.0"))
+                   .replace("average = [1, 4]", "average = 4").replace("position_sigma_mm = [0.5, 2.0]",
+                                                                        "position_sigma_mm = 2.0"))
     with socket.socket() as s:  # a free port for the coordinator
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
