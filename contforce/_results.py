@@ -1,6 +1,8 @@
 """Status codes returned by contforce's solvers (never raised inside jit/vmap)."""
 
+import equinox as eqx
 import equinox.internal as eqxi
+import jax
 import jax.numpy as jnp
 
 
@@ -52,3 +54,21 @@ def with_finite_check(result: RESULTS, *values) -> RESULTS:
     """`result`, or `RESULTS.nonfinite` where it is successful but a value is NaN or inf."""
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in values]))
     return RESULTS.where((result == RESULTS.successful) & ~finite, RESULTS.nonfinite, result)
+
+
+def is_concrete(*trees) -> bool:
+    """Whether no array in `trees` is a JAX tracer: an eager call, outside jit, vmap
+    and autodiff."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
+
+
+def raise_if_failed(results: RESULTS) -> None:
+    """Raise `equinox.EquinoxRuntimeError` with the message of a concrete result (any
+    shape: one of its failures, as `first_failure` picks) unless it is successful.
+
+    The eager form of `throw=True`: a solver called outside jit runs its `throw=False`
+    program (one compiled program for both) and raises here, with the message and the
+    error type that `throw=True` raises inside jit."""
+    worst = first_failure(results)
+    if worst != RESULTS.successful:
+        raise eqx.EquinoxRuntimeError(RESULTS[worst])

@@ -1,14 +1,17 @@
 """Test-suite set-up: fast by construction.
 
-- **A persistent compilation cache, kept between runs.** Compiling is over half of the
-  suite's CPU time, and most of it is the same programs every run: the cache lives in
-  the checkout's `.pytest_cache/jax-compilation-cache` (git-ignored; beyond 2 GB JAX
-  itself evicts the least recently used entries), so the first run in a checkout
-  compiles everything and later runs load what has not changed (a program's cache key
-  is its whole HLO, the JAX version and the compile options: an edited function
-  compiles again, nothing stale is ever loaded). `JAX_COMPILATION_CACHE_DIR`, if set,
-  is used instead; `rm -rf .pytest_cache` makes the next run a cold one, as on a
-  clean clone. It is set in the environment before JAX is imported, so the test
+- **A persistent compilation cache, kept between runs and checkouts.** Compiling is
+  over half of the suite's CPU time, and most of it is the same programs every run:
+  the cache lives in the user's cache directory, `$XDG_CACHE_HOME/contforce/
+  test-compilation-cache` (default `~/.cache/...`; beyond 2 GB JAX itself evicts the
+  least recently used entries), shared by every checkout on the machine: a fresh clone,
+  a worktree or a `git clean -fdx` loads what an earlier run compiled, and only the
+  first run on a machine (or after a JAX upgrade) compiles everything. A program's
+  cache key is its whole HLO, the JAX and XLA versions and the compile options: an
+  edited function compiles again, nothing stale is ever loaded. If that directory
+  cannot be created, the checkout's `.pytest_cache/jax-compilation-cache` is used;
+  `JAX_COMPILATION_CACHE_DIR`, if set, is used instead of either (an empty directory
+  makes a cold run). It is set in the environment before JAX is imported, so the test
   process, its pytest-xdist workers, the few `contforce` subprocesses and the notebook
   kernels all share it: a program compiled by one of them is loaded, not compiled
   again, by the others.
@@ -25,7 +28,23 @@ import os
 import sys
 
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(_ROOT, ".pytest_cache", "jax-compilation-cache"))
+
+
+def _default_cache_dir():
+    """The user's cache directory (every checkout shares it), else the checkout's."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    path = os.path.join(base, "contforce", "test-compilation-cache")
+    try:
+        os.makedirs(path, exist_ok=True)
+        if os.access(path, os.W_OK):
+            return path
+    except OSError:
+        pass
+    return os.path.join(_ROOT, ".pytest_cache", "jax-compilation-cache")
+
+
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _default_cache_dir()
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 1024**3))  # bytes; LRU beyond
 # Cache everything but trivial programs (the default keeps only those over 1 s).
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")

@@ -214,6 +214,9 @@ def test_no_recompilation_across_calls(monkeypatch):
     ROBOT.tip_pose(TAU_PAPER * 0.5, jnp.array([0.01, 0.02]), solver=solver).block_until_ready()
     other_robot = cf.PlanarTendonRobot(length=0.2, diameter=1e-3)
     other_robot.tip_pose(TAU_PAPER, jnp.array([-0.01, 0.0]), solver=solver).block_until_ready()
+    # an eager throw=True call runs the throw=False program and raises in Python: one
+    # program for `tip_pose` (throw=True) and `solve` (throw=False)
+    assert bool(ROBOT.solve(TAU_PAPER, jnp.zeros(2), solver=solver).converged)
     assert len(traces) == first
     # a different static configuration does trace again (the counter can fail)
     ROBOT.tip_pose(TAU_PAPER, jnp.zeros(2), solver=cf.ShootingSolver(steps_per_segment=13))

@@ -4,6 +4,7 @@ force and moment balance, central differences."""
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -318,13 +319,22 @@ def test_envelope_converges():
     assert int(jnp.max(sol.num_steps)) <= 8
 
 
-def test_a_solve_that_cannot_converge_reports_it():
+def test_a_solve_that_cannot_converge_reports_it(monkeypatch):
+    from contforce.spatial import _rod
+
+    traces = []
+    original = _rod.solve
+    monkeypatch.setattr(_rod, "solve", lambda *a, **k: traces.append(1) or original(*a, **k))
     robot = SpatialTendonRobot(solver=SpatialSolver(max_newton_steps=1))
     sol = solve(robot, [3.0, 0, 0, 0], [0, 0.1, 0], np.zeros(3))
     assert sol.result == cf.RESULTS.newton_max_steps_reached
     assert bool(jnp.all(jnp.isnan(sol.position)))
-    with pytest.raises(Exception, match="max_newton_steps|Newton"):
+    traced = len(traces)
+    assert traced == 1  # a solver configuration that no other test compiles
+    with pytest.raises(eqx.EquinoxRuntimeError, match="max_newton_steps|Newton"):
         robot.tip_pose(jnp.array([3.0, 0, 0, 0]), jnp.array([0, 0.1, 0]), jnp.zeros(3))
+    # the eager throw=True call ran the throw=False program: no trace of its own
+    assert len(traces) == traced
 
 
 @pytest.mark.parametrize("kwargs, match", [

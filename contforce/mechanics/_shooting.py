@@ -42,7 +42,7 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from .._results import RESULTS
+from .._results import RESULTS, is_concrete, raise_if_failed
 from ._integrator import FixedStepAdjoint, UnrolledRungeKutta, fixed_step_solve
 if TYPE_CHECKING:
     from ._robot import PlanarTendonRobot
@@ -519,6 +519,10 @@ def tip_pose(
     (never a wrong number); use `solve_rod` to get the status. Other keyword arguments
     (`moment`, `u0`, `solver`) are those of `solve_rod`.
     """
+    if throw and is_concrete(robot, tau, F, kwargs):  # eager: the throw=False program, then raise
+        sol = solve_rod(robot, tau, F, **kwargs)  # throw=False, its default (one jit cache key)
+        raise_if_failed(sol.result)
+        return sol.tip_pose
     return solve_rod(robot, tau, F, throw=throw, **kwargs).tip_pose
 
 
@@ -552,5 +556,9 @@ def jacobians(
     """`J = ∂p/∂τ` (3×n, m or rad per N m) and `C = ∂p/∂F` (3×2, m or rad per N), by
     `jax.jacfwd` through the shooting solver (never finite differences). Raises on a
     failed solve unless `throw=False` (then NaN)."""
+    if throw and is_concrete(robot, tau, F, kwargs):  # eager: the throw=False program, then raise
+        _, J, C, sol = tip_pose_and_jacobians(robot, tau, F, **kwargs)  # throw=False, its default
+        raise_if_failed(sol.result)
+        return J, C
     _, J, C, _ = tip_pose_and_jacobians(robot, tau, F, throw=throw, **kwargs)
     return J, C

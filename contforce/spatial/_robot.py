@@ -13,6 +13,7 @@ import jaxlie
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from .._results import is_concrete, raise_if_failed
 from .._model import AbstractForceModel, Linearization, Prediction
 from .._spaces import SO3, Euclidean, ProductSpace
 from . import _rod
@@ -333,6 +334,11 @@ class SpatialTendonRobot(AbstractForceModel):
         samples = tuple(self._check_position("sample_at", s) for s in (sample_at or ()))
         # No guess travels as NaNs (one compiled program for both).
         guess = jnp.full(6, jnp.nan) if guess is None else guess
+        if throw and is_concrete(self, tensions, force, moment, loads, guess):
+            # Eager: the throw=False program (one compiled program for both), then raise.
+            sol = _solve(self, tensions, force, moment, tuple(loads), guess, samples, False)
+            raise_if_failed(sol.result)
+            return sol
         return _solve(self, tensions, force, moment, tuple(loads), guess, samples, throw)
 
     def tip_pose(self, tensions, force=None, moment=None, *, throw: bool = True, **kwargs):
@@ -355,9 +361,14 @@ class SpatialTendonRobot(AbstractForceModel):
             raise ValueError(f"{_WHERE}.jacobians: load must be 'force' or 'wrench', got {load!r}")
         tensions, force, moment = _check_loads(self, tensions, force, moment)
         robot = self.estimating(load)
-        if load == "wrench":
-            return _pose_jacobians(robot, tensions, jnp.concatenate([force, moment]), jnp.zeros_like(moment), throw)
-        return _pose_jacobians(robot, tensions, force, moment, throw)
+        args = ((tensions, jnp.concatenate([force, moment]), jnp.zeros_like(moment)) if load == "wrench"
+                else (tensions, force, moment))
+        if throw and is_concrete(robot, args):
+            # Eager: the throw=False program (one compiled program for both), then raise.
+            out = _pose_jacobians(robot, *args, False)
+            raise_if_failed(out[-1].result)
+            return out
+        return _pose_jacobians(robot, *args, throw)
 
     def jacobians(self, tensions, force=None, moment=None, *, load: str = "force", throw: bool = True):
         """`(J, C)`: see `tip_pose_and_jacobians`. Raises on a failed solve unless
