@@ -46,8 +46,10 @@ def _default_cache_dir():
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _default_cache_dir()
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 1024**3))  # bytes; LRU beyond
-# Cache everything but trivial programs (the default keeps only those over 1 s).
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+# Cache every program (the default keeps only those over 1 s): a cold run compiles about
+# 1300 programs of under 0.2 s (eager operations, each shape once per process), 70 s of
+# the workers' time, which every later run would compile again.
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 NUM_DEVICES = 4
 os.environ["JAX_NUM_CPU_DEVICES"] = str(NUM_DEVICES)
 
