@@ -1,5 +1,7 @@
 """Status codes returned by contforce's solvers (never raised inside jit/vmap)."""
 
+import os
+
 import equinox as eqx
 import equinox.internal as eqxi
 import jax
@@ -68,7 +70,10 @@ def raise_if_failed(results: RESULTS) -> None:
 
     The eager form of `throw=True`: a solver called outside jit runs its `throw=False`
     program (one compiled program for both) and raises here, with the message and the
-    error type that `throw=True` raises inside jit."""
+    error type that `throw=True` raises inside jit (and, like it, returns quietly under
+    `EQX_ON_ERROR=nan`: the values are NaN already)."""
+    if os.environ.get("EQX_ON_ERROR") == "nan":
+        return
     worst = first_failure(results)
     if worst != RESULTS.successful:
         raise eqx.EquinoxRuntimeError(RESULTS[worst])
