@@ -6,6 +6,7 @@ import equinox as eqx
 import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 class RESULTS(eqxi.Enumeration):
@@ -74,6 +75,7 @@ def raise_if_failed(results: RESULTS) -> None:
     `EQX_ON_ERROR=nan`: the values are NaN already)."""
     if os.environ.get("EQX_ON_ERROR") == "nan":
         return
-    worst = first_failure(results)
-    if worst != RESULTS.successful:
-        raise eqx.EquinoxRuntimeError(RESULTS[worst])
+    codes = np.asarray(results._value)  # NumPy: no eager JAX operations on the way
+    if np.all(codes == RESULTS.successful._value):
+        return
+    raise eqx.EquinoxRuntimeError(RESULTS[first_failure(results)])
