@@ -183,10 +183,10 @@ def test_sensors_command_studies_the_spatial_robot(tmp_path, run_cli):
     assert sum(float(r["bound_elasticity"]) for r in rows) == pytest.approx(1.0, abs=1e-9)
     robot = cf.SpatialTendonRobot()
     tau = jnp.array([1.0, 0.3, 0.2, 0.3])
-    # (the wrench's program, as in tests/test_spatial.py: one compilation for both files;
-    # C is its force columns)
+    # J and C from the wrench's program, which tests/test_spatial.py compiles too (one
+    # compilation for both files); C is its force columns, the robot's estimated load
     J, C = (np.asarray(a) for a in robot.jacobians(tau, jnp.zeros(3), jnp.zeros(3), load="wrench"))
-    C = C[:, :3]
+    C = C[:, :robot.load_dim]
     sig = np.r_[[1e-3] * 3, [math.radians(1.0)] * 3, [0.125] * 4]
     A = np.block([[J, C], [np.eye(4), np.zeros((4, 3))]])
     B = np.linalg.inv(A.T @ np.diag(1 / sig**2) @ A)[4:, 4:]
