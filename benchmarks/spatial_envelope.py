@@ -2,12 +2,14 @@
 spatial robot (tensions 0–3 N each, tip force ≤ 0.1 N in any direction, tip moment
 ≤ 5 mN m) and for the two-segment robot, with the Newton count and the time.
 
-Run:  python benchmarks/spatial_envelope.py [--points 10000] [--batch 1000] [--solver NAME]
+Run:  python benchmarks/spatial_envelope.py [--points 10000] [--batch 1000] [--solver NAME] [--steps N]
 
 `--solver` runs the envelope with one of `benchmarks/spatial_peers.py`'s tuned settings
 instead of the default solver ("dopri8-newton": 3 Dormand--Prince 8(7) steps, Newton's
 slope from one Tsit5 step; "dopri8-chord": 2 steps, that slope kept from the first
-iteration), and reports how far their converged tips are from the default solver's.
+iteration; `--steps` another Dormand--Prince step count), and reports how far their
+converged tips are from the default solver's. Where their slope fails, the solve is
+retried by exact Newton (`SpatialSolver.retry_exact`), counted in the Newton steps.
 """
 
 import argparse
@@ -51,13 +53,15 @@ def main():
     parser.add_argument("--points", type=int, default=10_000)
     parser.add_argument("--batch", type=int, default=1000)
     parser.add_argument("--solver", choices=("default", "dopri8-newton", "dopri8-chord"), default="default")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="Dormand--Prince steps of a tuned setting (default: its own, 3 or 2)")
     args = parser.parse_args()
     tuned = None
     if args.solver != "default":
         from spatial_peers import _dopri8  # this folder's peer benchmark: its tuned settings
 
-        tuned = (_dopri8(3, optx.Newton(rtol=1e-10, atol=1e-10)) if args.solver == "dopri8-newton"
-                 else _dopri8(2, optx.Chord(rtol=1e-10, atol=1e-10)))
+        tuned = (_dopri8(args.steps or 3, optx.Newton(rtol=1e-10, atol=1e-10)) if args.solver == "dopri8-newton"
+                 else _dopri8(args.steps or 2, optx.Chord(rtol=1e-10, atol=1e-10)))
     print("| robot | points | failed | NaN | Newton steps (mean / max) | time (incl. compile) |"
           + (" tip vs default solver (max / 99th pct. of converged) |" if tuned else ""))
     print("|---|---|---|---|---|---|" + ("---|" if tuned else ""))

@@ -178,7 +178,8 @@ def _dopri8(steps, root_finder):
 # with Dormand--Prince 8(7) over the whole backbone in 3 or 2 steps and Newton's slope
 # from one Tsit5 step; the second also keeps that slope from the first iteration
 # (optimistix's chord method). On the default robot's envelope (SPATIAL.md section 6)
-# the tuned settings do not converge everywhere (README); the default's do.
+# their slope fails at many points, which the exact-Newton retry rescues
+# (`SpatialSolver.retry_exact`), and 2 Dopri8 steps are too few for its bends (README).
 SETTINGS = (
     ("24 Tsit5 steps, slope from 3", dict(steps=24, jacobian_steps=3)),
     ("3 Dopri8 steps, Newton", dict(solver=_dopri8(3, optx.Newton(rtol=1e-10, atol=1e-10)))),

@@ -395,6 +395,33 @@ def test_a_coarse_newton_slope_leaves_the_root_unchanged():
     assert float(jnp.abs(sol.residual).max()) <= 1e-10
 
 
+def test_an_approximate_slope_that_fails_is_retried_by_exact_newton():
+    """The chord method on a one-step Tsit5 slope fails at this point of the default
+    robot's envelope (at 54 of 200 random points so); `retry_exact` (the default)
+    retries it by Newton on the exact slope and finds the default solver's root. In a
+    vmapped batch only the lane that failed is retried: the other keeps its chord
+    root and count."""
+    import optimistix as optx
+
+    kw = dict(jacobian_steps=1, jacobian_solver=cf.UnrolledRungeKutta(),
+              root_finder=optx.Chord(rtol=1e-10, atol=1e-10))
+    plain = SpatialTendonRobot(solver=SpatialSolver(retry_exact=False, **kw))
+    chord = SpatialTendonRobot(solver=SpatialSolver(**kw))
+    tau = jnp.array([[0.08, 0.37, 2.01, 1.94], TAU4])
+    force = jnp.array([[-0.068, -0.032, -0.066], F])
+    zero = jnp.zeros(3)
+    assert not bool(solve(plain, tau[0], force[0], zero).converged)
+    exact = solve(DEFAULT, tau[0], force[0], zero)
+    batch = jax.vmap(lambda t, f: chord.solve(t, f, zero))(tau, force)
+    assert bool(jnp.all(batch.converged))
+    np.testing.assert_allclose(batch.position[0], exact.position, rtol=0, atol=1e-9)
+    easy = solve(plain, tau[1], force[1], zero)
+    assert bool(easy.converged) and int(batch.num_steps[1]) == int(easy.num_steps)
+    np.testing.assert_allclose(batch.position[1], easy.position, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="retry_exact"):
+        SpatialSolver(retry_exact=1)
+
+
 # ---------------------------------------------------------------------------------------
 # The shape sensor and a load at an unknown disc (SPATIAL.md section 7)
 

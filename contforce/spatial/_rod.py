@@ -28,6 +28,7 @@ Design (the planar solver's, in 3-D):
 
 from __future__ import annotations
 
+import dataclasses
 import functools as ft
 import math
 from typing import TYPE_CHECKING, NamedTuple
@@ -86,6 +87,15 @@ class SpatialSolver(eqx.Module):
         `None`, `ode_solver`. A cheaper one (say Tsit5 when `ode_solver` is of higher
         order) makes Newton's slope cheaper still; the root and its derivatives are
         unchanged.
+    - `retry_exact`: when Newton's slope is approximate (`jacobian_steps`,
+        `jacobian_solver`, or a root finder other than `optimistix.Newton`, such as
+        `optimistix.Chord`) and the root find fails, retry it once from the same
+        initial guess by Newton on the exact slope (same tolerances); `num_steps` then
+        counts both. Default `True`. Vmapped, the retry runs only while a lane of the
+        batch needs it (a batch where none failed never runs it; the lanes that
+        converged keep their root). A slope from one Tsit5 step with the chord method
+        fails at about a quarter of the default robot's envelope; with the retry every
+        point converges (`tests/test_spatial.py`, `benchmarks/spatial_envelope.py`).
 
     The defaults favour compile time (a Monte Carlo compiles once and runs wide
     batches). A real-time loop compiles once and then runs one step at a time: there
@@ -109,6 +119,7 @@ class SpatialSolver(eqx.Module):
     kink_iterations: int = eqx.field(static=True, default=3)
     jacobian_steps: int | None = eqx.field(static=True, default=None)
     jacobian_solver: dfx.AbstractSolver | None = None
+    retry_exact: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
         for name in ("steps", "min_piece_steps", "max_newton_steps"):
@@ -118,6 +129,8 @@ class SpatialSolver(eqx.Module):
             raise ValueError("SpatialSolver: jacobian_steps must be >= 1 or None")
         if self.kink_iterations < 0:
             raise ValueError("SpatialSolver: kink_iterations must be >= 0")
+        if not isinstance(self.retry_exact, bool):
+            raise ValueError(f"SpatialSolver: retry_exact must be True or False, got {self.retry_exact!r}")
         for name, value, optional in (("ode_solver", self.ode_solver, False),
                                       ("jacobian_solver", self.jacobian_solver, True)):
             if not (isinstance(value, dfx.AbstractSolver) or (optional and value is None)):
@@ -669,8 +682,40 @@ def _newton_residual_jvp(static, primals, tangents):
 _newton_residual.defjvp(_newton_residual_jvp, symbolic_zeros=True)
 
 
+def _approximate_slope(solver: SpatialSolver) -> bool:
+    return (solver.jacobian_steps is not None or solver.jacobian_solver is not None
+            or not isinstance(solver.root_finder, optx.Newton))
+
+
+def _exact_newton(solver: SpatialSolver) -> SpatialSolver:
+    """The same solver with Newton on the exact slope and the root finder's tolerances."""
+    finder = solver.root_finder
+    newton = optx.Newton(rtol=getattr(finder, "rtol", 1e-10), atol=getattr(finder, "atol", 1e-10))
+    return dataclasses.replace(solver, jacobian_steps=None, jacobian_solver=None, root_finder=newton)
+
+
 def _root(static: _Static, params, guess):
-    """Newton on the base wrench: `(x*, optx result, num_steps)`."""
+    """The root find on the base wrench, retried by exact Newton where an approximate
+    slope failed (`SpatialSolver.retry_exact`): `(x*, optx result, num_steps)`."""
+    x, result, num_steps = _root_find(static, params, guess)
+    if not (static.solver.retry_exact and _approximate_slope(static.solver)):
+        return x, result, num_steps
+    exact = _Static.of(static.pieces, _exact_newton(static.solver), static.kink)
+
+    def retry(carry):
+        _, _, steps, _ = carry
+        x, result, more = _root_find(exact, params, guess)
+        return x, result, steps + more, jnp.zeros((), bool)
+
+    # A while loop, not a cond: vmapped, a cond would run the retry for every lane, a
+    # while loop only while some lane needs it (and never where none failed).
+    failed = result != optx.RESULTS.successful
+    x, result, num_steps, _ = jax.lax.while_loop(lambda c: c[3], retry, (x, result, num_steps, failed))
+    return x, result, num_steps
+
+
+def _root_find(static: _Static, params, guess):
+    """Newton (or `root_finder`) on the base wrench: `(x*, optx result, num_steps)`."""
     sol = optx.root_find(
         lambda x, p: _newton_residual(x, p, static),
         static.solver.root_finder,
