@@ -8,6 +8,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 import scipy.linalg
 from scipy.spatial.transform import Rotation
@@ -401,8 +402,6 @@ def test_an_approximate_slope_that_fails_is_retried_by_exact_newton():
     retries it by Newton on the exact slope and finds the default solver's root. In a
     vmapped batch only the lane that failed is retried: the other keeps its chord
     root and count."""
-    import optimistix as optx
-
     kw = dict(jacobian_steps=1, jacobian_solver=cf.UnrolledRungeKutta(),
               root_finder=optx.Chord(rtol=1e-10, atol=1e-10))
     plain = SpatialTendonRobot(solver=SpatialSolver(retry_exact=False, **kw))
