@@ -105,10 +105,11 @@ class SpatialSolver(eqx.Module):
     within 1e-9 m of the converged solution over the default robot's envelope (8e-10 m
     at most over 300 random points; a 1 mm pose sensor cannot tell), and 2000 random
     envelope points of the default and the two-segment robot still all converge.
-    Such a loop should also pin its process to one core before JAX starts (`taskset -c
-    0`, or `os.sched_setaffinity(0, {0})` first thing): XLA sizes its CPU thread pool
-    by the process's CPUs, and for one point the pool's coordination costs more than
-    the arithmetic (the step then takes 1.8 ms; README, "One core for one call").
+    Such a loop should also set its process up before JAX starts, with
+    `cf.configure_realtime_cpu(1)` first thing: pinned to one core (XLA sizes its CPU
+    thread pool by the process's CPUs, and for one point the pool's coordination costs
+    more than the arithmetic; the step then takes 1.8 ms), and each while loop compiled
+    into one kernel (README, "One core for one call").
     """
 
     ode_solver: dfx.AbstractSolver = LoopedRungeKutta()
@@ -703,8 +704,15 @@ def _root(static: _Static, params, guess):
     exact = _Static.of(static.pieces, _exact_newton(static.solver), static.kink)
 
     def retry(carry):
-        _, _, steps, _ = carry
-        x, result, more = _root_find(exact, params, guess)
+        _, _, steps, failed = carry
+        # Everything the retry computes depends on the loop-invariant params and guess
+        # alone: tied to the carry here, or XLA's loop-invariant code motion hoists the
+        # exact slope at the guess out of the loop and runs it on every call (4.8× the
+        # cost of a vmapped solve that never retries).
+        arrays, rest = eqx.partition((params, guess), eqx.is_array)
+        arrays, _ = jax.lax.optimization_barrier((arrays, failed))
+        p, g = eqx.combine(arrays, rest)
+        x, result, more = _root_find(exact, p, g)
         return x, result, steps + more, jnp.zeros((), bool)
 
     # A while loop, not a cond: vmapped, a cond would run the retry for every lane, a
