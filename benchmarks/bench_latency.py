@@ -17,9 +17,11 @@ the backend starts, by the CPUs the process may use; for a batch of one, coordin
 that pool costs more than the arithmetic of a large program (the spatial rod: README,
 "One core for one call"). A real-time loop pins its process to one core before JAX
 starts (`taskset -c 0 python ...`, or `os.sched_setaffinity(0, {0})` first thing, as
-`--dispatch pinned` does here with `use_cores`).
+`--dispatch pinned` does here with `use_cores`). `--dispatch realtime` adds the rest of
+`cf.configure_realtime_cpu(1)`: each while loop (the rod's integration, Newton's
+iterations) compiled into one kernel instead of run kernel by kernel.
 
-Run:  python benchmarks/bench_latency.py [--dispatch all|async|sync|pinned] [--repeats 20]
+Run:  python benchmarks/bench_latency.py [--dispatch all|async|sync|pinned|realtime] [--repeats 20]
 """
 
 import argparse
@@ -29,22 +31,20 @@ import sys
 import time
 
 
-def use_cores(cores: int | None) -> None:
-    """Restrict this process to its first `cores` CPUs (None: leave it alone). XLA sizes
-    its CPU thread pool by the process's CPU affinity when its backend starts, so this
-    must run before the first JAX computation; it raises if that has already run."""
-    if cores is None:
+def use_cores(cores: int | None, hoist_loops: bool = False) -> None:
+    """Restrict this process to its first `cores` CPUs (None: leave it alone) and, with
+    `hoist_loops`, compile each while loop into one kernel: `cf.configure_realtime_cpu`.
+    XLA reads both when its backend starts, so this must run before the first JAX
+    computation; it raises if that has already run."""
+    if cores is None and not hoist_loops:
         return
-    if cores < 1:
+    if cores is not None and cores < 1:
         raise SystemExit(f"--cores must be >= 1, got {cores}")
-    from jax._src import xla_bridge
+    if cores is not None and cores > len(os.sched_getaffinity(0)):
+        raise SystemExit(f"--cores {cores}: this process may use only {len(os.sched_getaffinity(0))} CPUs")
+    from contforce import configure_realtime_cpu
 
-    if xla_bridge.backends_are_initialized():
-        raise RuntimeError("use_cores: JAX's backend has already started; call it before the first computation")
-    allowed = sorted(os.sched_getaffinity(0))
-    if cores > len(allowed):
-        raise SystemExit(f"--cores {cores}: this process may use only {len(allowed)} CPUs")
-    os.sched_setaffinity(0, allowed[:cores])
+    configure_realtime_cpu(cores, hoist_loops=hoist_loops)
 
 
 def step_times(filt, model, zs, repeats: int):
@@ -69,11 +69,11 @@ def step_times(filt, model, zs, repeats: int):
 def measure(dispatch: str, repeats: int) -> None:
     import jax
 
-    if dispatch in ("sync", "pinned"):
+    if dispatch in ("sync", "pinned", "realtime"):
         # Before the first computation: the CPU backend reads it when it starts.
         jax.config.update("jax_cpu_enable_async_dispatch", False)
-    if dispatch == "pinned":
-        use_cores(1)
+    if dispatch in ("pinned", "realtime"):
+        use_cores(1, hoist_loops=dispatch == "realtime")
     import jax.numpy as jnp
     import numpy as np
 
@@ -121,14 +121,14 @@ def measure(dispatch: str, repeats: int) -> None:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dispatch", choices=["all", "async", "sync", "pinned"], default="all",
+    parser.add_argument("--dispatch", choices=["all", "async", "sync", "pinned", "realtime"], default="all",
                         help="pinned: sync, the process on one core")
     parser.add_argument("--repeats", type=int, default=20, help="runs over the 100 steps")
     args = parser.parse_args()
     if args.dispatch != "all":
         measure(args.dispatch, args.repeats)
         return
-    for dispatch in ("async", "sync", "pinned"):
+    for dispatch in ("async", "sync", "pinned", "realtime"):
         subprocess.run(
             [sys.executable, __file__, "--dispatch", dispatch, "--repeats", str(args.repeats)],
             check=True,

@@ -12,11 +12,13 @@ W_F = (2 mN)²; the jump-test EKFs with W_F = 0 or (0.3 mN)² and 30 candidate j
 times. Throughput: trial-steps per second of a second (compiled) Monte Carlo run, for
 the paper EKF, the jump-test EKF and the adaptive window.
 
-Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...] [--dispatch sync] [--cores 1]
+Run:  python benchmarks/spatial_cases.py [--trials 32] [--filters paper,recursive,...] [--dispatch sync] [--cores 1] [--hoist-loops]
 
 `--cores 1` pins the process to one core before JAX starts, as a real-time loop would
 (benchmarks/bench_latency.py: XLA's CPU runtime then sizes its thread pool to that
 core, which a single call gains from); the Monte Carlo rows then use one core.
+`--hoist-loops` also compiles each while loop into one kernel (the rest of
+`cf.configure_realtime_cpu`).
 """
 
 import argparse
@@ -44,8 +46,10 @@ def main():
                         help="JAX's CPU dispatch (sync: each call runs inline, as a real-time loop wants; "
                         "see benchmarks/bench_latency.py)")
     parser.add_argument("--cores", type=int, help="run on this many cores (before JAX starts; default all)")
+    parser.add_argument("--hoist-loops", action="store_true",
+                        help="compile each while loop into one kernel (with --cores 1: cf.configure_realtime_cpu(1))")
     args = parser.parse_args()
-    use_cores(args.cores)
+    use_cores(args.cores, hoist_loops=args.hoist_loops)
     if args.dispatch == "sync":
         # Before the first computation: the CPU backend reads it when it starts.
         jax.config.update("jax_cpu_enable_async_dispatch", False)

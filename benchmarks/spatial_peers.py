@@ -29,6 +29,7 @@ point count), the times, and the ratios the README reports.
 """
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -40,6 +41,7 @@ import time
 from pathlib import Path
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -49,6 +51,7 @@ from scipy.optimize import root
 from bench_latency import use_cores  # benchmarks/ is on the path when run as a script
 from contforce import UnrolledRungeKutta
 from contforce.spatial import SpatialSolver, SpatialTendonRobot, Tendon
+from contforce.spatial._rod import _approximate_slope
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from spatial_reference import RefRod, straight  # the SciPy shooting baseline
@@ -237,10 +240,11 @@ def latency_only(reps):
         print("LATENCY " + json.dumps(dict(label=label, pose=pose.tolist(), pose_jc=pose_jc.tolist())), flush=True)
 
 
-def pinned_latency(reps):
-    """Each setting's single-call times in a child process pinned to one core."""
-    out = subprocess.run([sys.executable, __file__, "--latency-only", "--cores", "1", "--single-reps", str(reps)],
-                         check=True, capture_output=True, text=True).stdout
+def pinned_latency(reps, hoist_loops=False):
+    """Each setting's single-call times in a child process pinned to one core (with
+    `hoist_loops`, set up by `cf.configure_realtime_cpu(1)`: each while loop one kernel)."""
+    out = subprocess.run([sys.executable, __file__, "--latency-only", "--cores", "1", "--single-reps", str(reps)]
+                         + ["--hoist-loops"] * hoist_loops, check=True, capture_output=True, text=True).stdout
     rows = [json.loads(line[len("LATENCY "):]) for line in out.splitlines() if line.startswith("LATENCY ")]
     return {r["label"]: (np.asarray(r["pose"]), np.asarray(r["pose_jc"])) for r in rows}
 
@@ -257,9 +261,11 @@ def main():
     parser.add_argument("--single-reps", type=int, default=500, help="single calls timed per setting")
     parser.add_argument("--scipy-reps", type=int, default=2)
     parser.add_argument("--cores", type=int, help="run on this many cores (before JAX starts; default all)")
+    parser.add_argument("--hoist-loops", action="store_true",
+                        help="compile each while loop into one kernel (cf.configure_realtime_cpu)")
     parser.add_argument("--latency-only", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    use_cores(args.cores)
+    use_cores(args.cores, hoist_loops=args.hoist_loops)
     if args.latency_only:
         latency_only(args.single_reps)
         return
@@ -287,6 +293,12 @@ def main():
         b_pose, sol = timed(batch_pose, taus, forces, reps=3)
         b_jc, _ = timed(batch_jc, taus, forces, reps=3)
         err = float(np.linalg.norm(np.asarray(sol.position) - np.asarray(ref_batch), axis=1).max())
+        if robot.solver.retry_exact and _approximate_slope(robot.solver):
+            # The exact-Newton retry must cost nothing where no point fails (as here).
+            bare = eqx.tree_at(lambda r: r.solver, robot, dataclasses.replace(robot.solver, retry_exact=False))
+            b_bare, _ = timed(jax.jit(jax.vmap(lambda t, f, robot=bare: robot.solve(t, f))), taus, forces, reps=3)
+            log(f"contforce, {label}: batched tip pose {b_pose / n * 1e3:.3f} ms per point with the retry loop, "
+                f"{b_bare / n * 1e3:.3f} ms without it (retry_exact=False)")
         converged = int(jnp.sum(sol.converged))
         log(f"contforce, {label}: single {ms(t_pose)}, {ms(t_pose_jc)}; batched "
             f"{b_pose / n * 1e3:.3f} ms, {b_jc / n * 1e3:.3f} ms per point; {converged} of {n} converged, "
@@ -299,6 +311,10 @@ def main():
     pinned = pinned_latency(args.single_reps)
     for label, (pose, pose_jc) in pinned.items():
         log(f"contforce, {label}, one core (pinned process): single {ms(pose)}, {ms(pose_jc)}")
+    realtime = pinned_latency(args.single_reps, hoist_loops=True)
+    for label, (pose, pose_jc) in realtime.items():
+        log(f"contforce, {label}, cf.configure_realtime_cpu(1) (pinned, loops hoisted): single {ms(pose)}, "
+            f"{ms(pose_jc)}")
 
     # plain SciPy shooting (DOP853 rtol 1e-10 + hybr), J and C by forward differences
     rod = scipy_rod()
@@ -358,6 +374,8 @@ def main():
         rows.append((f"contforce ({label}), one jitted call", np.median(t_pose), np.median(t_pose_jc)))
         rows.append((f"contforce ({label}), one jitted call, process pinned to one core",
                      np.median(pinned[label][0]), np.median(pinned[label][1])))
+        rows.append((f"contforce ({label}), one jitted call, cf.configure_realtime_cpu(1)",
+                     np.median(realtime[label][0]), np.median(realtime[label][1])))
         rows.append((f"contforce ({label}), vmap over {n} points, per point (max error {err:.0e} m)", b_pose, b_jc))
     print("\n| | tip pose | pose + J + C |")
     print("|---|---|---|")
@@ -367,8 +385,8 @@ def main():
         if args.peer:
             print(f"\n{label}: ratios, peer / contforce batched: tip pose {t_pe / b_pose:.1f}x (target 20x), "
                   f"pose + J + C {(t_pe + t_pe_fd) / b_jc:.1f}x (target 40x); "
-                  f"single linearisation {ms(t_pose_jc)}, pinned to one core {ms(pinned[label][1])} "
-                  f"(target 1 ms)")
+                  f"single linearisation {ms(t_pose_jc)}, pinned to one core {ms(pinned[label][1])}, "
+                  f"configure_realtime_cpu(1) {ms(realtime[label][1])} (target 1 ms)")
         print(f"{label}: ratios, SciPy / contforce batched: tip pose {t_sp / b_pose:.0f}x, "
               f"pose + J + C {(t_sp + t_sp_fd) / b_jc:.0f}x")
 

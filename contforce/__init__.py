@@ -6,6 +6,7 @@ ill-conditioned); set ``CONTFORCE_ENABLE_X64=0`` before import to opt out.
 
 from . import _precision as _precision  # noqa: F401  (enables x64 first)
 from ._results import RESULTS as RESULTS
+from ._realtime import configure_realtime_cpu as configure_realtime_cpu
 from ._model import (
     AbstractForceModel as AbstractForceModel,
     Linearization as Linearization,
