@@ -38,13 +38,12 @@ def use_cores(cores: int | None, hoist_loops: bool = False) -> None:
     computation; it raises if that has already run."""
     if cores is None and not hoist_loops:
         return
-    if cores is not None and cores < 1:
-        raise SystemExit(f"--cores must be >= 1, got {cores}")
-    if cores is not None and cores > len(os.sched_getaffinity(0)):
-        raise SystemExit(f"--cores {cores}: this process may use only {len(os.sched_getaffinity(0))} CPUs")
     from contforce import configure_realtime_cpu
 
-    configure_realtime_cpu(cores, hoist_loops=hoist_loops)
+    try:
+        configure_realtime_cpu(cores, hoist_loops=hoist_loops)
+    except ValueError as e:  # a bad --cores: a command-line error
+        raise SystemExit(f"--cores: {e}") from None
 
 
 def step_times(filt, model, zs, repeats: int):
