@@ -109,7 +109,7 @@ class SpatialSolver(eqx.Module):
     `cf.configure_realtime_cpu(1)` first thing: pinned to one core (XLA sizes its CPU
     thread pool by the process's CPUs, and for one point the pool's coordination costs
     more than the arithmetic; the step then takes 1.8 ms), and each while loop compiled
-    into one kernel (README, "One core for one call").
+    into one kernel (README, "One core for one call" and "One kernel per loop").
     """
 
     ode_solver: dfx.AbstractSolver = LoopedRungeKutta()
