@@ -80,9 +80,14 @@ class SpatialSolver(eqx.Module):
         at the root. With 3, the default robot's 10,000 envelope points still take 4.04
         Newton iterations on average (5 at most) at a quarter of the cost per
         iteration, 3-4x faster batched (`benchmarks/spatial_peers.py`). Not the default
-        yet: vmapped over 1000 random envelope points of the two-segment robot at once
-        it has been seen to stall (the process idle, no result), which is not
-        understood; batches of 250 or 500, and the exact slope, run normally.
+        yet: vmapped over 1000 random envelope points of the two-segment robot at once,
+        on 2 cores, the call never returns. It is a hang in XLA's multi-threaded CPU
+        runtime, after compilation: every thread of the process waits for work (gdb)
+        and the main thread for the result. Pinned to one core (`taskset -c 0`) the
+        same 1000 points converge in 46 s with compilation, so the program itself is
+        sound. With `retry_exact=False`, `--xla_cpu_multi_thread_eigen=false`,
+        `--xla_cpu_use_xnnpack=false` or no YNN fusions, it still hangs (jax 0.10.2).
+        Batches of 250 or 500, and the exact slope, run normally.
     - `jacobian_solver`: the fixed-step solver of that coarser integration; default
         `None`, `ode_solver`. A cheaper one (say Tsit5 when `ode_solver` is of higher
         order) makes Newton's slope cheaper still; the root and its derivatives are
