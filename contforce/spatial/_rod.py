@@ -86,8 +86,11 @@ class SpatialSolver(eqx.Module):
         and the main thread for the result. Pinned to one core (`taskset -c 0`) the
         same 1000 points converge in 46 s with compilation, so the program itself is
         sound. With `retry_exact=False`, `--xla_cpu_multi_thread_eigen=false`,
-        `--xla_cpu_use_xnnpack=false` or no YNN fusions, it still hangs (jax 0.10.2).
-        Batches of 250 or 500, and the exact slope, run normally.
+        `--xla_cpu_use_xnnpack=false` or no YNN fusions, it still hangs (jax 0.10.2);
+        with `XLA_FLAGS=--xla_cpu_enable_concurrency_optimized_scheduler=false` (set
+        before JAX starts) it does not: 4000 such points in batches of 1000 converged
+        in 33 s with compilation, none failed. Batches of 250 or 500, and the exact
+        slope, run normally with XLA's defaults.
     - `jacobian_solver`: the fixed-step solver of that coarser integration; default
         `None`, `ode_solver`. A cheaper one (say Tsit5 when `ode_solver` is of higher
         order) makes Newton's slope cheaper still; the root and its derivatives are
