@@ -1,10 +1,10 @@
-"""Which disc does a weight hang from? SPATIAL.md's disc load: a 5 g weight (49 mN)
+"""Which disc does a weight hang from? the disc load: a 5 g weight (49 mN)
 on one of discs 3…10 of the default robot, the shape sensor (ten discs, 0.5 mm per
 axis, plus the tensions at 0.125 N), the mean of 10 measurements per step, 20 steps.
 Each disc in turn is the truth of `--trials` Monte Carlo trials; `cf.compare_models`
 picks the disc of largest evidence.
 
-- known direction (world −x, the magnitude unknown): the SPATIAL.md target, the right
+- known direction (world −x, the magnitude unknown): the docs/models.md target, the right
   disc in >= 95 % of trials;
 - free direction (the force's three components unknown): reported beside the
   union-bound prediction from each rival's least χ² on the truth's noise-free data.

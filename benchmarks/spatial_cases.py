@@ -1,10 +1,10 @@
-"""The filters on the spatial robot (SPATIAL.md, section 7): final force RMSE against
+"""The filters on the spatial robot (docs/models.md): final force RMSE against
 the trajectory Cramér–Rao bound, NEES, 3σ coverage, failures, batched throughput of
 the Monte Carlo, and the jitted single-step latency (with the solver's default settings and with its
 real-time settings, `SpatialSolver(ode_solver=UnrolledRungeKutta(), steps=16, jacobian_steps=3)`).
 Prints the README's tables.
 
-The tip-pose sensor of SPATIAL.md (1 mm, 1°, 0.125 N per tension), the default
+The tip-pose sensor of docs/models.md (1 mm, 1°, 0.125 N per tension), the default
 robot, `spatial-test1` (plain and mean of 10) and `spatial-test2` (plain and mean of
 100). The random-walk filters model the tensions with W_τ = (30 mN)² per step (test 1's
 tensions move 15 mN per step: twice that, the planar rule) and the force with

@@ -1,4 +1,4 @@
-"""Every point of SPATIAL.md's envelope converges: 10,000 random points for the default
+"""Every point of the envelope converges: 10,000 random points for the default
 spatial robot (tensions 0–3 N each, tip force ≤ 0.1 N in any direction, tip moment
 ≤ 5 mN m) and for the two-segment robot, with the Newton count and the time.
 

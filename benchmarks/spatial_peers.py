@@ -51,7 +51,7 @@ from scipy.optimize import root
 from bench_latency import use_cores  # benchmarks/ is on the path when run as a script
 from contforce import UnrolledRungeKutta
 from contforce.spatial import SpatialSolver, SpatialTendonRobot, Tendon
-from contforce.spatial._rod import _approximate_slope
+from contforce.spatial import approximate_slope as _approximate_slope
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from spatial_reference import RefRod, straight  # the SciPy shooting baseline
@@ -180,7 +180,7 @@ def _dopri8(steps, root_finder):
 # integrator (24 Tsit5 steps, Newton's slope from 3), and two tuned for this robot,
 # with Dormand--Prince 8(7) over the whole backbone in 3 or 2 steps and Newton's slope
 # from one Tsit5 step; the second also keeps that slope from the first iteration
-# (optimistix's chord method). On the default robot's envelope (SPATIAL.md section 6)
+# (optimistix's chord method). On the default robot's envelope (docs/models.md)
 # their slope fails at many points, which the exact-Newton retry rescues
 # (`SpatialSolver.retry_exact`), and 2 Dopri8 steps are too few for its bends (README).
 SETTINGS = (

@@ -1,5 +1,5 @@
 """Which loads can the spatial robot's sensors resolve? The Cramér–Rao bound of one
-measurement (the mean of 10) at SPATIAL.md's disc-load tensions [1.0, 0.3, 0.2, 0.3] N
+measurement (the mean of 10) at the disc-load tensions [1.0, 0.3, 0.2, 0.3] N
 on the default robot, per load component, for the tip-pose sensor (1 mm, 1°) and the
 shape sensor (K evenly spaced discs at 0.5 mm, with and without the tip orientation),
 the tensions measured at 0.125 N in each; for the tip force (3) and the tip wrench (6).
@@ -17,7 +17,7 @@ import contforce as cf
 
 def sigmas(model, K=None):
     parts = []
-    if model.sensor == "tip-pose":
+    if model.sensor.name == "tip-pose":
         parts.append(np.full(3, 1e-3))
     else:
         parts.append(np.full(3 * K, 0.5e-3))

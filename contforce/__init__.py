@@ -1,32 +1,42 @@
 """contforce: probabilistic, deflection-based force sensing for continuum robots.
 
+The library: `core` (results, checks, the model interface), `numerics` (fixed-step
+integration, the shooting core), the robot models `planar` and `spatial`,
+`estimation`, `analysis`, `simulation`, and `plot` (matplotlib, imported on
+demand). The command line and its configs live in `contforce.apps`, above the
+library; `import contforce` loads neither `apps` nor matplotlib.
+
 Importing contforce turns on JAX's float64 mode (the compliance matrix is
 ill-conditioned); set ``CONTFORCE_ENABLE_X64=0`` before import to opt out.
 """
 
-from . import _precision as _precision  # noqa: F401  (enables x64 first)
-from ._results import RESULTS as RESULTS
-from ._realtime import configure_realtime_cpu as configure_realtime_cpu
-from ._model import (
-    AbstractForceModel as AbstractForceModel,
-    Linearization as Linearization,
-    Prediction as Prediction,
-)
-from ._spaces import (
+from .core import (  # the core first: it turns on x64
+    RESULTS as RESULTS,
     SO2 as SO2,
     SO3 as SO3,
+    AbstractForceModel as AbstractForceModel,
     AbstractSpace as AbstractSpace,
     Euclidean as Euclidean,
-    ProductSpace as ProductSpace,
-)
-from .mechanics import (
-    FixedStepAdjoint as FixedStepAdjoint,
     LinearForceModel as LinearForceModel,
+    Linearization as Linearization,
+    Prediction as Prediction,
+    ProductSpace as ProductSpace,
+    Scenario as Scenario,
+    configure_realtime_cpu as configure_realtime_cpu,
+)
+from .numerics import (
+    FixedStepAdjoint as FixedStepAdjoint,
+    LoopedRungeKutta as LoopedRungeKutta,
+    UnrolledRungeKutta as UnrolledRungeKutta,
+)
+from . import planar as planar
+from .planar import (
     PlanarTendonRobot as PlanarTendonRobot,
     RodSolution as RodSolution,
     ShootingSolver as ShootingSolver,
-    UnrolledRungeKutta as UnrolledRungeKutta,
     jacobians as jacobians,
+    paper_test1 as paper_test1,
+    paper_test2 as paper_test2,
     solve_rod as solve_rod,
     tip_pose as tip_pose,
     tip_pose_and_jacobians as tip_pose_and_jacobians,
@@ -96,18 +106,13 @@ from .simulation import (
     run_trials as run_trials,
     summarize as summarize,
     trial_measurements as trial_measurements,
-    Scenario as Scenario,
     SelectionResult as SelectionResult,
     selection_monte_carlo as selection_monte_carlo,
     monte_carlo as monte_carlo,
     monte_carlo_rmse as monte_carlo_rmse,
-    paper_test1 as paper_test1,
-    paper_test2 as paper_test2,
     scenario_from_spec as scenario_from_spec,
     simulate_measurements as simulate_measurements,
     true_measurements as true_measurements,
 )
-
-from . import apps as apps
 
 __version__ = "0.1.0"

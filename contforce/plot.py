@@ -53,7 +53,7 @@ def backbone(robot, tau, F=(0.0, 0.0), *, num_points: int = 40) -> np.ndarray:
     """The backbone's points (K, 2) in m at actuation τ and tip force F."""
     import jax.numpy as jnp
 
-    from .mechanics import solve_rod
+    from .planar import solve_rod
 
     sol = solve_rod(robot, jnp.asarray(tau, dtype=float), jnp.asarray(F, dtype=float),
                     curve_points=num_points, throw=True)

@@ -28,7 +28,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import jax.numpy as jnp
 import contforce as cf
-from contforce import figures
+from contforce.apps.commands import figures
 
 robot = cf.PlanarTendonRobot()
 p = robot.tip_pose(jnp.array([12e-3, 6e-3]), jnp.zeros(2))
@@ -191,7 +191,7 @@ assert float(a.objective) < float(a.baseline)""",
 SPATIAL = [
     """md:# Force sensing on the spatial robot: which disc does a weight hang from?
 
-SPATIAL.md's disc load: the default spatial robot (the paper's 0.242 m spring-steel
+the disc load: the default spatial robot (the paper's 0.242 m spring-steel
 backbone, four straight tendons at 8 mm) holds fixed tensions; a 5 g weight (49 mN)
 hangs from one of its discs 3…10. A **shape sensor** (stereo cameras or EM sensors on
 the ten discs, 0.5 mm per axis, plus the tensions at 0.125 N) takes the mean of 10
@@ -211,7 +211,7 @@ candidates = robot.point_load_candidates(direction=[-1.0, 0.0, 0.0])   # discs 3
 scenario = cf.disc_load(candidates[0])
 tensions = scenario.tau[0]
 weight = float(scenario.F[0, 0])
-Q = np.diag(np.r_[np.full(3 * len(discs), 0.5e-3), np.full(robot.num_tendons, 0.125)] ** 2)  # SPATIAL.md section 7
+Q = np.diag(np.r_[np.full(3 * len(discs), 0.5e-3), np.full(robot.num_tendons, 0.125)] ** 2)  # docs/models.md
 print(f"{len(candidates)} candidate discs at s = {np.round(np.asarray(discs[2:]) * 1e3, 1)} mm; "
       f"the weight {weight * 1e3:.2f} N·1e-3; measurement: {robot.measurement_space.dim} numbers")""",
     """md:## The weight at disc 8, in 3-D
@@ -239,7 +239,7 @@ ax.legend(fontsize=7);""",
 
 Every disc in turn is the truth of two Monte Carlo trials (`cf.selection_monte_carlo`;
 `benchmarks/disc_location.py` runs 50 per disc for the README, and the case of a force
-free in 3-D, where neighbouring discs are harder to tell apart). SPATIAL.md's target is
+free in 3-D, where neighbouring discs are harder to tell apart). the target is
 the right disc in at least 95 % of trials; `predicted` is the union bound from each
 rival disc's least χ² on the truth's noise-free measurements.""",
     """res = cf.selection_monte_carlo(candidates, scenario, Q, num_trials=2, num_average=10, seed=0)

@@ -20,7 +20,7 @@
   0. The subprocesses and kernels get the same four devices, because the device count
   is part of a compiled program's cache key: with it they load what the tests compiled.
 - **The notebooks first** (see `pytest_collection_modifyitems`).
-- **In-process command line.** `run_cli([...])` runs `contforce.cli.main` and returns
+- **In-process command line.** `run_cli([...])` runs `contforce.apps.cli.main` and returns
   `(status, stdout, stderr)`; only a few end-to-end tests start real subprocesses.
 """
 
@@ -70,7 +70,7 @@ import pytest  # noqa: E402
 def run_cli(capsys):
     """Run the command line in this process: `run_cli("sweep", cfg, "--out", d)` returns
     `(status, stdout, stderr)`, exactly what the console script would print."""
-    from contforce.cli import main
+    from contforce.apps.cli import main
 
     def run(*args):
         capsys.readouterr()  # drop anything printed before

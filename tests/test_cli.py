@@ -1,5 +1,5 @@
 """The console script: one real subprocess as a user would run it, the rest in-process
-through `contforce.cli.main` (the same code path, without a new interpreter)."""
+through `contforce.apps.cli.main` (the same code path, without a new interpreter)."""
 
 import shutil
 import subprocess
@@ -11,11 +11,11 @@ pytestmark = pytest.mark.xdist_group("cli")  # one worker: the tests share compi
 
 def _contforce():
     exe = shutil.which("contforce")
-    return [exe] if exe else [sys.executable, "-m", "contforce.cli"]
+    return [exe] if exe else [sys.executable, "-m", "contforce.apps.cli"]
 
 
 def test_default_model_prints_the_paper_values(subprocess_env):
-    """End to end: the installed console script (or `python -m contforce.cli`)."""
+    """End to end: the installed console script (or `python -m contforce.apps.cli`)."""
     out = subprocess.run(_contforce(), capture_output=True, text=True, env=subprocess_env,
                          timeout=300)
     assert out.returncode == 0, out.stderr

@@ -26,7 +26,7 @@ def test_figures_command_writes_six_pngs(tmp_path, run_cli):
 
 def test_the_figure_runs_are_trial_0_of_the_monte_carlo():
     """Figs. 5-8 draw trial 0 of `cf.monte_carlo` with the same seed (one trial function)."""
-    from contforce.figures import PAPER_Q, PAPER_SIGMA_F, paper_run
+    from contforce.apps.commands.figures import PAPER_Q, PAPER_SIGMA_F, paper_run
 
     run = paper_run("fig6", seed=2)
     mc = cf.monte_carlo(cf.PlanarTendonRobot(), cf.paper_test1(), cf.PaperEKF(PAPER_Q / 10, PAPER_SIGMA_F), PAPER_Q,

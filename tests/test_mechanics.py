@@ -8,7 +8,9 @@ import pytest
 from reference import EI, closed_form_two_arc, scipy_tip_pose
 
 import contforce as cf
-import contforce.mechanics._shooting as shooting
+import contforce.planar._solve as shooting
+from contforce.numerics import ShootingParams
+from contforce.numerics._shooting import _newton_residual
 
 MNM = 1e-3  # N m per mN m
 MN = 1e-3  # N per mN
@@ -199,13 +201,13 @@ def test_vmap_matches_a_loop():
 
 def test_no_recompilation_across_calls(monkeypatch):
     traces = []
-    original = shooting._integrate
+    original = shooting.integrate_rod
 
     def counting(*args, **kwargs):
         traces.append(1)
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(shooting, "_integrate", counting)
+    monkeypatch.setattr(shooting, "integrate_rod", counting)
     # A solver configuration that no other test compiles, so the first call traces.
     solver = cf.ShootingSolver(steps_per_segment=11)
     ROBOT.tip_pose(TAU_PAPER, jnp.zeros(2), solver=solver).block_until_ready()
@@ -345,8 +347,9 @@ def test_past_buckling_is_either_a_true_equilibrium_or_a_reported_failure():
 def test_newton_residual_derivatives_match_finite_differences():
     """The shooting residual's custom JVP (value and slope from one integration) in u(0)
     and in τ and F, against central differences."""
-    params = lambda t, f: (shooting.without_solver(ROBOT), t, f, jnp.zeros(()))  # noqa: E731
-    residual = lambda u, t, f: shooting._newton_residual_fn(u, params(t, f), cf.ShootingSolver())  # noqa: E731
+    params = lambda t, f: ShootingParams(jnp.concatenate([t, f]), (shooting.without_solver(ROBOT), jnp.zeros(())))  # noqa: E731
+    problem = shooting._problem(cf.ShootingSolver())
+    residual = lambda u, t, f: _newton_residual(u, params(t, f), problem)  # noqa: E731
     u, F = jnp.array(1.0), jnp.array([30.0, 30.0]) * MN
     d_u, d_tau, d_F = jax.jacfwd(residual, argnums=(0, 1, 2))(u, TAU_PAPER, F)
     h = 1e-6

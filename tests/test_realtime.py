@@ -6,7 +6,7 @@ import os
 import pytest
 
 import contforce as cf
-from contforce._realtime import with_hoisted_loops
+from contforce.core import with_hoisted_loops
 
 OPTION = "xla_cpu_small_while_loop_byte_threshold=1000000000"
 
@@ -40,3 +40,19 @@ def test_configure_realtime_cpu_refuses_bad_input_and_a_started_backend(monkeypa
     # nothing was changed by the refused calls
     assert os.sched_getaffinity(0) == affinity
     assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/tmp/unchanged"
+
+
+def test_backend_probe_answers_and_is_guarded(monkeypatch):
+    """`backend_started` says True once a computation has run, and True (refuse rather
+    than silently do nothing) should JAX's internal probe ever be missing."""
+    import jax.numpy as jnp
+    from jax._src import xla_bridge
+
+    from contforce.core import backend_started
+
+    jnp.zeros(1).block_until_ready()
+    assert backend_started() is True
+    monkeypatch.setattr(xla_bridge, "backends_are_initialized", lambda: False)
+    assert backend_started() is False  # the probe's own answer is what it reports
+    monkeypatch.delattr(xla_bridge, "backends_are_initialized")
+    assert backend_started() is True

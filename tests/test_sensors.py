@@ -1,6 +1,6 @@
 """Sensor-accuracy studies: the bound against NumPy, gradients against finite
 differences, the required-accuracy solve against its target, the allocation, and
-`contforce sensors` (in-process, through `contforce.cli.main`)."""
+`contforce sensors` (in-process, through `contforce.apps.cli.main`)."""
 
 import csv
 import math

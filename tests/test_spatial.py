@@ -78,8 +78,8 @@ def arcs(robot, tau):
     return T[:3, 3], T[:3, :3]
 
 
-def test_the_spatial_scenarios_are_those_of_spatial_md():
-    """SPATIAL.md section 7, written out here: test 1's tension sweep and force jump;
+def test_the_spatial_scenarios_are_the_documented_ones():
+    """docs/models.md, written out here: test 1's tension sweep and force jump;
     test 2's force growing 2 mN per step along the unloaded tip tangent (the closed-
     form arc) to 100 mN at t = 49."""
     s1 = cf.spatial_test1()
@@ -301,7 +301,7 @@ def test_second_derivatives_match_central_differences():
 
 
 def test_envelope_converges():
-    """Random points of SPATIAL.md's envelope (tensions 0–3 N, |F| ≤ 0.1 N, |M| ≤ 5 mN m)
+    """Random points of the envelope (tensions 0–3 N, |F| ≤ 0.1 N, |M| ≤ 5 mN m)
     and its corners; the full 10,000-point sweep is benchmarks/spatial_envelope.py."""
     rng = np.random.default_rng(0)
     n = 256
@@ -321,11 +321,11 @@ def test_envelope_converges():
 
 
 def test_a_solve_that_cannot_converge_reports_it(monkeypatch):
-    from contforce.spatial import _rod
+    from contforce.spatial import _solve
 
     traces = []
-    original = _rod.solve
-    monkeypatch.setattr(_rod, "solve", lambda *a, **k: traces.append(1) or original(*a, **k))
+    original = _solve.solve
+    monkeypatch.setattr(_solve, "solve", lambda *a, **k: traces.append(1) or original(*a, **k))
     robot = SpatialTendonRobot(solver=SpatialSolver(max_newton_steps=1))
     sol = solve(robot, [3.0, 0, 0, 0], [0, 0.1, 0], np.zeros(3))
     assert sol.result == cf.RESULTS.newton_max_steps_reached
@@ -422,7 +422,7 @@ def test_an_approximate_slope_that_fails_is_retried_by_exact_newton():
 
 
 # ---------------------------------------------------------------------------------------
-# The shape sensor and a load at an unknown disc (SPATIAL.md section 7)
+# The shape sensor and a load at an unknown disc (docs/models.md)
 
 SHAPE = SpatialTendonRobot(sensor="shape")
 DISC_TAU = jnp.array([1.0, 0.3, 0.2, 0.3])

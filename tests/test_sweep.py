@@ -1,6 +1,6 @@
 """`contforce sweep` and `contforce estimate`, run as a user would. Three end-to-end
 checks start the real console script in subprocesses (the default sweep, a job array
-with a part killed with SIGKILL, two `--distributed` processes); everything else calls `contforce.cli.main` in-process, which is
+with a part killed with SIGKILL, two `--distributed` processes); everything else calls `contforce.apps.cli.main` in-process, which is
 the same code path without a new interpreter and a new compilation."""
 
 import csv
@@ -71,8 +71,8 @@ def test_grid_config_expands_into_configurations(tmp_path, run_cli):
     # One Monte Carlo: the sweep's summary is what cf.monte_carlo gives for the same
     # configuration and seed (the same trial function and metrics, one device here).
     import contforce as cf
-    from contforce.sweep import parse_config
-    from contforce.sweep._run import Prepared
+    from contforce.apps.commands.sweep import parse_config
+    from contforce.apps.commands.sweep._run import Prepared
 
     for row, item in zip(rows, Prepared(parse_config(GRID)).items):
         m = cf.monte_carlo(cf.PlanarTendonRobot(), item["scenario"], item["filter"], item["Q"], num_trials=8,
@@ -116,16 +116,16 @@ average = 10
 
 
 def test_a_spatial_config_builds_the_robot_sensor_and_filters(run_cli, tmp_path):
-    """`[robot] model = "spatial"` (SPATIAL.md section 8), in-process without a sweep:
+    """`[robot] model = "spatial"` (docs/models.md), in-process without a sweep:
     the tendon tables become the routings, the sensor keys the tip-pose covariance of
-    SPATIAL.md section 7 (σ: 0.5 mm here, 1°, 0.125 N), the tension random walk
+    docs/models.md (σ: 0.5 mm here, 1°, 0.125 N), the tension random walk
     (30 mN per step) the filters' W_τ; a planar key or a bad tendon is refused."""
     import math
 
     import contforce as cf
     from contforce.apps import build_filter, sensor_covariance
-    from contforce.sweep import parse_config
-    from contforce.sweep._config import build_robot
+    from contforce.apps.commands.sweep import parse_config
+    from contforce.apps.commands.sweep._config import build_robot
 
     config = parse_config(SPATIAL)
     robot = build_robot(config)
@@ -147,10 +147,10 @@ def test_a_spatial_config_builds_the_robot_sensor_and_filters(run_cli, tmp_path)
     np.testing.assert_allclose(np.asarray(fr.Q), Q / 4, rtol=1e-15)
 
     cfg = tmp_path / "bad.toml"
-    # the shape sensor and SPATIAL.md's disc load: a weight of known direction at disc 9
+    # the shape sensor and the disc load: a weight of known direction at disc 9
     disc = parse_config(DISC)
     shape = build_robot(disc)
-    assert shape.sensor == "shape" and len(shape.sensor_at) == 10 and shape.load_at == pytest.approx(0.2178)
+    assert shape.sensor.name == "shape" and len(shape.sensor_at) == 10 and shape.load_at == pytest.approx(0.2178)
     assert shape.load_dim == 1 and np.allclose(np.asarray(shape.load_direction), [-1.0, 0.0, 0.0])
     (case,) = disc.cases
     Q = sensor_covariance(disc.robot, case.params, None, shape)
@@ -223,9 +223,9 @@ def test_config_builds_the_adaptive_and_jump_test_filters():
     """In-process (no sweep): the config keys reach the filters, and a negative
     jump_window or process noise is refused."""
     import contforce as cf
-    from contforce.sweep import ConfigError
+    from contforce.apps.commands.sweep import ConfigError
     from contforce.apps import build_filter
-    from contforce.sweep import parse_config
+    from contforce.apps.commands.sweep import parse_config
 
     text = """
 [[case]]
@@ -296,7 +296,7 @@ def test_unreadable_config_and_bad_override(tmp_path, run_cli):
 
 
 def _start(args, env):
-    return subprocess.Popen([sys.executable, "-m", "contforce.cli", *map(str, args)], env=env,
+    return subprocess.Popen([sys.executable, "-m", "contforce.apps.cli", *map(str, args)], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
@@ -405,7 +405,7 @@ def test_two_processes_write_what_one_process_writes(tmp_path, run_cli, subproce
         port = s.getsockname()[1]
     env = dict(subprocess_env, JAX_NUM_CPU_DEVICES="2")
     procs = [subprocess.Popen(
-        [sys.executable, "-m", "contforce.cli", "sweep", cfg, "--out", tmp_path / "two", "--no-progress",
+        [sys.executable, "-m", "contforce.apps.cli", "sweep", cfg, "--out", tmp_path / "two", "--no-progress",
          "--distributed", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id", str(i)],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in (0, 1)]
     status, _, err = run_cli("sweep", cfg, "--out", tmp_path / "one", "--no-progress")  # meanwhile, here

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .._linalg import psd_solve, symmetrize
+from ..core import psd_solve, symmetrize
 
 
 def force_information(model, tau, F, Q) -> Float[Array, "d d"]:

@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float
 
-from .._linalg import psd_solve, symmetrize
-from .._spaces import Euclidean, ProductSpace
+from ..core import psd_solve, symmetrize
+from ..core import Euclidean, ProductSpace
 
 
 def sensor_names(model) -> tuple[str, ...]:

@@ -4,9 +4,9 @@ the geometry of Gaussian uncertainty ellipses."""
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .._linalg import check_covariance, symmetrize
-from .._model import check_model
-from .._results import RESULTS
+from ..core import check_covariance, symmetrize
+from ..core import check_model
+from ..core import RESULTS
 
 
 def _linearize_or_raise(model, tau, F):

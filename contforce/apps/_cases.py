@@ -78,7 +78,7 @@ def resolve_case(name, params, mats, scenarios, robot, model) -> Case:
         if params["filter"] not in ("window", "adaptive"):
             raise ConfigError(f"{where}: relinearize applies to the window and adaptive filters, "
                               f"not {params['filter']!r}")
-        from ..estimation._window import check_relinearize  # the filters' own rule
+        from contforce.estimation import check_relinearize  # the filters' own rule
 
         try:
             check_relinearize(where, k, params["window"])

@@ -21,4 +21,8 @@ from ._static import (
     compare_models as compare_models,
     static_load_map as static_load_map,
 )
-from ._window import AdaptiveWindowMAP as AdaptiveWindowMAP, SlidingWindowMAP as SlidingWindowMAP
+from ._window import (
+    AdaptiveWindowMAP as AdaptiveWindowMAP,
+    SlidingWindowMAP as SlidingWindowMAP,
+    check_relinearize as check_relinearize,
+)

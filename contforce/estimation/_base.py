@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._linalg import psd_solve, symmetrize
-from .._results import RESULTS, with_finite_check
+from ..core import psd_solve, symmetrize
+from ..core import RESULTS, with_finite_check
 
 
 class FilterStep(eqx.Module):

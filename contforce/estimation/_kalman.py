@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from .._linalg import psd_solve, symmetrize
-from .._results import RESULTS, first_failure, with_finite_check
+from ..core import psd_solve, symmetrize
+from ..core import RESULTS, first_failure, with_finite_check
 from ._base import (
     DIFF_JITTER,
     AbstractForceFilter,

@@ -6,9 +6,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .._linalg import check_covariance, check_vector, psd_solve, symmetrize
-from .._model import check_model
-from .._results import RESULTS, with_finite_check
+from ..core import check_covariance, check_vector, psd_solve, symmetrize
+from ..core import check_model
+from ..core import RESULTS, with_finite_check
 from ._base import AbstractForceFilter, FilterStep, as_matrix, as_vector, mask, report
 
 

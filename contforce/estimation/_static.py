@@ -33,9 +33,9 @@ import jax.scipy.linalg as jsl
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from .._linalg import check_covariance, symmetrize
-from .._model import check_model
-from .._results import RESULTS, with_finite_check
+from ..core import check_covariance, symmetrize
+from ..core import check_model
+from ..core import RESULTS, with_finite_check
 from ._base import as_matrix, as_vector
 
 

@@ -9,8 +9,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from .._linalg import psd_solve
-from .._results import RESULTS, first_failure, with_finite_check
+from ..core import psd_solve
+from ..core import RESULTS, first_failure, with_finite_check
 from ._base import (
     DIFF_JITTER,
     AbstractForceFilter,

@@ -1,4 +1,4 @@
-"""Scenarios, measurement simulation and Monte Carlo."""
+"""Measurement simulation, Monte Carlo, model selection, and scenarios from data."""
 
 from ._montecarlo import (
     ErrorStatistics as ErrorStatistics,
@@ -11,9 +11,4 @@ from ._montecarlo import (
 )
 from ._selection import SelectionResult as SelectionResult, selection_monte_carlo as selection_monte_carlo
 from ._measurements import simulate_measurements as simulate_measurements, true_measurements as true_measurements
-from ._scenarios import (
-    Scenario as Scenario,
-    paper_test1 as paper_test1,
-    paper_test2 as paper_test2,
-    scenario_from_spec as scenario_from_spec,
-)
+from ._scenarios import scenario_from_spec as scenario_from_spec

@@ -3,7 +3,7 @@
 import jax
 import jax.numpy as jnp
 
-from ._scenarios import Scenario
+from ..core import Scenario
 
 
 def true_measurements(model, scenario: Scenario):

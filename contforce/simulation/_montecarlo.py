@@ -13,11 +13,11 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.stats import chi2
 
-from .._linalg import check_covariance
-from .._model import check_model
+from ..core import check_covariance
+from ..core import check_model
 from ..estimation import AbstractForceFilter, run_filter
 from ._measurements import simulate_measurements, true_measurements
-from ._scenarios import Scenario
+from ..core import Scenario
 
 #: The probability mass inside a Gaussian's 1σ and 3σ intervals: the coverage of the
 #: 1σ / 3σ ellipsoids (χ²_d quantiles) in any load dimension d.

@@ -22,12 +22,12 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.stats import norm
 
-from .._linalg import check_covariance
-from .._model import check_model
+from ..core import check_covariance
+from ..core import check_model
 from ..estimation import compare_models
 from ._measurements import true_measurements
 from ._montecarlo import trial_measurements
-from ._scenarios import Scenario
+from ..core import Scenario
 
 
 class SelectionResult(eqx.Module):

@@ -1,4 +1,4 @@
-"""The spatial scenarios of SPATIAL.md, section 7 (SI: tensions in N, forces in N)."""
+"""The spatial robot's test scenarios (SI: tensions in N, forces in N)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import jax.numpy as jnp
 import numpy as np
 
-from ..simulation import Scenario
+from ..core import Scenario
 
 MN = 1e-3
 
@@ -63,7 +63,7 @@ def disc_load(
     tensions: Sequence[float] = (1.0, 0.3, 0.2, 0.3),
     mass: float = 0.005,
 ) -> Scenario:
-    """The disc load of SPATIAL.md, a hanging weight: the tensions fixed; a `mass` (kg;
+    """The disc load, a hanging weight: the tensions fixed; a `mass` (kg;
     5 g, 49 mN) hangs from a disc, so the load is its weight along world −x at every
     step. Where it hangs is the `model`'s: a point load (`load="point"`, `load_at` a
     disc, or a candidate of `point_load_candidates`); the load vector is the weight

@@ -1,9 +1,9 @@
 r"""Tendon routings of the spatial robot: where a tendon runs in the cross section.
 
 A routing is a function of the arc length $s$ returning the tendon's body-frame
-position $r(s) = [x(s), y(s), 0]$ and its first two derivatives $r'(s)$, $r''(s)$
-(SPATIAL.md section 2). The routings are equinox modules, so their parameters
-(offsets, rates) are differentiable like the robot's.
+position $r(s) = [x(s), y(s), 0]$ and its first two derivatives $r'(s)$, $r''(s)$.
+The routings are equinox modules, so their parameters (offsets, rates) are
+differentiable like the robot's.
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ..mechanics._robot import _concrete
+from ..core import concrete
 
 
 def _check_finite(where: str, name: str, value, shape: tuple[int, ...], unit: str, positive=False):
-    arr = _concrete(value)
+    arr = concrete(value)
     if arr is None:
         return
     if arr.shape != shape:
@@ -149,3 +149,20 @@ class Tendon(eqx.Module):
         _check_finite("Tendon.helical", "phase", phase, (), "rad")
         _check_finite("Tendon.helical", "rate", rate, (), "rad/m")
         return cls(HelicalRouting(*(jnp.asarray(x, dtype=float) for x in (offset, phase, rate))), end=end)
+
+
+DEFAULT_LENGTH = 0.242  # m, the paper's backbone
+DEFAULT_OFFSET = 0.008  # m
+
+
+def default_tendons(offset: float = DEFAULT_OFFSET) -> tuple[Tendon, ...]:
+    """Four straight tendons at `offset` (m) and 0°, 90°, 180°, 270°, ending at the tip."""
+    return tuple(Tendon.straight(offset, angle=k * math.pi / 2) for k in range(4))
+
+
+def two_segment_tendons(length: float = DEFAULT_LENGTH, offset: float = DEFAULT_OFFSET) -> tuple[Tendon, ...]:
+    """The two-segment robot: three tendons at 0°, 120°, 240° ending at L/2 and
+    three at 60°, 180°, 300° ending at L."""
+    first = [Tendon.straight(offset, angle=math.radians(a), end=length / 2) for a in (0, 120, 240)]
+    second = [Tendon.straight(offset, angle=math.radians(a)) for a in (60, 180, 300)]
+    return (*first, *second)

@@ -1,0 +1,241 @@
+"""Force estimation from recorded data (`contforce estimate`).
+
+A log is a CSV file with a header row naming the columns
+
+    t (optional, s), x, y (m), theta (rad), tau1, tau2, ... (N m)
+
+one row per measurement, in time order: the measured tip pose and actuator values
+(one column per tendon); in general the model's measurement coordinates
+(`log_columns(model)`; the spatial robot's: x, y, z (m), qw, qx, qy, qz (a unit
+quaternion), T1…Tn (N)). Every problem is reported with its line number (the
+header is line 1), and nothing is silently dropped: a missing column, a cell that is
+not a number, a NaN or empty cell, or a time that does not increase is an error.
+Columns beyond these are reported and not used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import io
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .. import (
+    MATRIX_KEYS, Case, ConfigError, atomic_write, case_keys, check_case_value, matrix, parse_robot, parse_toml,
+    build_model, reject_unknown, resolve_case, table)
+
+
+class LogError(ValueError):
+    """A bad log file; the message names the line and column."""
+
+
+def log_columns(model) -> list[str]:
+    """The columns a log of `model`'s measurements needs: its measurement's stored
+    coordinates (the planar robot: x, y, theta, tau1…taun; the spatial robot: x, y, z,
+    qw, qx, qy, qz (a unit quaternion, world <- body), T1…Tn)."""
+    space = model.measurement_space
+    try:
+        return list(space.coordinate_names)
+    except NotImplementedError as error:
+        raise ConfigError(f"contforce estimate has no log layout for this model: {error}") from None
+
+
+def read_log(path: str | Path, columns: list[str], space=None):
+    """Read a log with the measurement `columns` (`log_columns(model)`). Returns `(t, z,
+    extra)`: times (T,) or None, measurements z (T, m) in that order, SI units, and
+    the names of unused columns. With `space` (the model's `measurement_space`), a
+    row that is not a point of it (a quaternion that is not unit) is an error too."""
+    name = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as error:
+        raise LogError(f"cannot read log {name!r}: {getattr(error, 'strerror', None) or error}") from None
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise LogError(f"{name}: empty file; the first line must be a header naming the columns "
+                       f"{', '.join(['t', *columns])}")
+    header = [c.strip() for c in rows[0]]
+    needed = list(columns)
+    missing = [c for c in needed if c not in header]
+    if missing:
+        raise LogError(f"{name}: missing column(s) {', '.join(repr(c) for c in missing)} in the header "
+                       f"(needed: {', '.join(needed)}; optional: t)")
+    dup = next((c for c in header if header.count(c) > 1 and c), None)
+    if dup is not None:
+        raise LogError(f"{name}: column {dup!r} appears twice in the header")
+    use = (["t"] if "t" in header else []) + needed
+    extra = [c for c in header if c not in use]
+    index = [header.index(c) for c in use]
+    data = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            raise LogError(f"{name} line {line}: empty row")
+        if len(row) != len(header):
+            raise LogError(f"{name} line {line}: {len(row)} cells, but the header has {len(header)}")
+        values = []
+        for col, i in zip(use, index):
+            cell = row[i].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise LogError(f"{name} line {line}, column {col!r}: {cell!r} is not a number") from None
+            if not math.isfinite(v):
+                raise LogError(f"{name} line {line}, column {col!r}: {cell!r} is not a finite number")
+            values.append(v)
+        data.append(values)
+    if not data:
+        raise LogError(f"{name}: no data rows after the header")
+    data = np.asarray(data, dtype=float)
+    if space is not None:
+        start = 1 if "t" in header else 0
+        errors = space.coordinate_errors(data[:, start:])
+        if errors:
+            row, what = errors[0]
+            raise LogError(f"{name} line {row + 2}: {what}")
+    t = None
+    if "t" in header:
+        t = data[:, 0]
+        data = data[:, 1:]
+        bad = np.nonzero(np.diff(t) <= 0)[0]
+        if bad.size:
+            i = int(bad[0]) + 1
+            raise LogError(f"{name} line {i + 2}: t = {t[i]!r} does not come after the previous row's "
+                           f"t = {t[i - 1]!r}; rows must be in increasing time order")
+    return t, data, extra
+
+
+def estimate_from_log(robot, filt, z):
+    """Run `filt` over measurements z (T, m); returns (F_mean, F_cov, ok) as NumPy."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from contforce.estimation import run_filter
+
+    steps = eqx.filter_jit(run_filter)(filt, robot, jnp.asarray(z))
+    return np.asarray(steps.F_mean), np.asarray(steps.F_cov), np.asarray(steps.ok)
+
+
+def write_estimates(path: Path, t, F_mean, F_cov, ok, names: tuple[str, ...]) -> None:
+    """The estimates as CSV: `row, [t,]` the load components (`names`, the model's
+    `load_names`), the covariance's upper triangle row by row (`var_Fx, cov_FxFy,
+    var_Fy` for the planar robot), `ok` (SI: N, N²)."""
+    d = len(names)
+    pairs = [(i, j) for i in range(d) for j in range(i, d)]
+    cov_names = [f"var_{names[i]}" if i == j else f"cov_{names[i]}{names[j]}" for i, j in pairs]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["row", *(["t"] if t is not None else []), *names, *cov_names, "ok"])
+    for k in range(len(F_mean)):
+        values = [F_mean[k, i] for i in range(d)] + [F_cov[k, i, j] for i, j in pairs]
+        w.writerow([k, *([repr(float(t[k]))] if t is not None else []),
+                    *(repr(float(v)) for v in values), int(ok[k])])
+    atomic_write(Path(path), buf.getvalue())
+
+
+# --- the `[robot]` and `[estimate]` tables of `contforce estimate` ---------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class EstimateConfig:
+    robot: dict
+    case: Case  # the filter and noise keys (scenario unused)
+    source: str
+
+
+def parse_estimate_config(text: str | None, *, source: str = "config", filter: str | None = None) -> EstimateConfig:
+    """Parse `[robot]` and `[estimate]` (the filter and noise keys of a sweep case; no
+    grids) for `contforce estimate`; `filter` overrides `[estimate] filter`."""
+    raw = parse_toml(text, source)
+    reject_unknown("", raw, {"robot", "estimate"})
+    robot = parse_robot(table("robot", raw.get("robot", {})))
+    model = build_model(robot)
+    keys = case_keys(robot)
+    usable = [k for k in keys if k not in ("scenario", "converge_threshold_mN")]
+    est = table("estimate", raw.get("estimate", {}))
+    reject_unknown("estimate", est, {*usable, *MATRIX_KEYS})
+    if filter is not None:
+        est["filter"] = filter
+    params = {}
+    for key in keys:
+        value = est.get(key, keys[key][1]) if key in usable else None
+        if isinstance(value, list):
+            raise ConfigError(f"estimate.{key}: a single value is needed here, got a list")
+        params[key] = None if value is None else check_case_value(
+            "--filter" if key == "filter" and filter is not None else f"estimate.{key}", key, value, keys)
+    mats = {k: matrix(f"estimate.{k}", est[k]) if k in est else None for k in MATRIX_KEYS}
+    case = resolve_case("estimate", params, mats, {}, robot, model)
+    return EstimateConfig(robot, case, text or "")
+
+
+def plot_estimates(path: Path, t, F_mean, F_cov, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from contforce import plot as cfp
+
+    with plt.rc_context(cfp.STYLE):
+        fig, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
+        cfp.plot_force_estimates(ax, F_mean, F_cov, steps=t)
+        if t is not None:
+            ax.set_xlabel("t (s)")
+        ax.set_title(title)
+        ax.legend(loc="best", ncols=2)
+        fig.savefig(path)
+        plt.close(fig)
+
+
+# --- the command ---
+
+PARSER = dict(help="estimate the tip force from a recorded log (CSV)",
+        description="Run a force filter over recorded measurements. LOG.csv has a header "
+        "naming the columns x, y, theta, tau1, tau2 (SI units: m, rad, N m) and optionally "
+        "t (s), one row per measurement in time order.")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", metavar="LOG.csv")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--filter", default=None,
+                     help="paper, recursive, iterated, unscented, window or adaptive (default: [estimate] "
+                     "filter in the config, else paper)")
+    p.add_argument("--config", default=None, metavar="CONFIG.toml",
+                     help="[robot] and [estimate] tables: the robot and the filter's noise keys")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from .. import atomic_write, build_filter, build_model, check_out_dir, read_text, sensor_covariance
+
+    config = parse_estimate_config(read_text(args.config), source=args.config or "", filter=args.filter)
+    robot = build_model(config.robot)
+    t, z, extra = read_log(args.log, log_columns(robot), robot.measurement_space)
+    if extra:
+        print(f"contforce: note: not using column(s) {', '.join(extra)} of {args.log}", file=sys.stderr)
+    out = check_out_dir(args.out)
+    case = config.case
+    Q = sensor_covariance(config.robot, case.params, case.sensor_covariance, robot)
+    filt = build_filter(case.params, Q / case.params["average"], robot, case.Sigma_F)
+    F_mean, F_cov, ok = estimate_from_log(robot, filt, z)
+    out.mkdir(parents=True, exist_ok=True)
+    write_estimates(out / "estimates.csv", t, F_mean, F_cov, ok, robot.load_names)
+    atomic_write(out / "config.json", json.dumps(
+        {"log": str(args.log), "robot": config.robot, "estimate": case.params,
+         **({"sensor_covariance": case.sensor_covariance} if case.sensor_covariance else {})},
+        indent=2) + "\n")
+    plot_estimates(out / "estimates.png", t, F_mean, F_cov,
+                   f"{case.params['filter']} filter on {Path(args.log).name}")
+    sd = np.sqrt(F_cov[-1].diagonal()) * 1e3
+    print(f"contforce: {len(z)} rows, filter {case.params['filter']!r}, {int((~ok).sum())} failed steps")
+    final = ", ".join(f"{name} = {F_mean[-1, i] * 1e3:.2f} ± {sd[i]:.2f} mN" for i, name in enumerate(robot.load_names))
+    print(f"  final force estimate: {final} (1σ)")
+    print(f"contforce: wrote {out}/estimates.csv and {out}/estimates.png")
+    return 0

@@ -1,0 +1,66 @@
+"""`contforce model`: the paper's robot solved at one actuation and tip load; the tip
+pose, J = ∂p/∂τ, C = ∂p/∂F and their singular values (the conditioning that makes
+force sensing hard). Inputs in mN m and mN (the flags' names say so)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+PARSER = dict(help="tip pose, J and C of the paper's robot (default)")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tau", type=float, nargs="+", default=[12.0, 6.0],
+                   help="tendon moments in mN m (default: 12 6, the paper's Fig. 3)")
+    p.add_argument("--force", type=float, nargs=2, default=[0.0, 0.0], metavar=("FX", "FY"),
+                   help="tip force in mN (default: 0 0)")
+    p.add_argument("--moment", type=float, default=0.0, help="tip moment in mN m (default 0)")
+    p.add_argument("--length", type=float, default=0.242, help="backbone length in m")
+    p.add_argument("--diameter", type=float, default=0.8e-3, help="backbone diameter in m")
+    p.add_argument("--youngs-modulus", type=float, default=210e9, help="Young's modulus in Pa")
+
+
+def run(args: argparse.Namespace) -> int:
+    import jax.numpy as jnp
+
+    import contforce as cf
+
+    robot = cf.PlanarTendonRobot(
+        length=args.length, diameter=args.diameter, youngs_modulus=args.youngs_modulus
+    )
+    if len(args.tau) != robot.num_tendons:
+        print(f"contforce: --tau needs {robot.num_tendons} values (mN m)", file=sys.stderr)
+        return 2
+    tau = jnp.asarray(args.tau) * 1e-3
+    F = jnp.asarray(args.force) * 1e-3
+    p, J, C, sol = robot.tip_pose_and_jacobians(tau, F, moment=args.moment * 1e-3)
+    if not bool(sol.converged):
+        print(f"contforce: {cf.RESULTS[sol.result]}", file=sys.stderr)
+        return 1
+    p, J, C = (np.asarray(a) for a in (p, J, C))
+    np.set_printoptions(precision=6, suppress=False, linewidth=100)
+    print("contforce: planar tendon robot (Rucker & Webster 2011)")
+    print(f"  L = {float(robot.length) * 1e3:.1f} mm, EI = {float(robot.EI):.6e} N m^2, "
+          f"tendons end at {np.asarray(robot.tendon_terminations) * 1e3} mm")
+    print(f"  tau = {np.asarray(args.tau)} mN m, F = {np.asarray(args.force)} mN, "
+          f"M = {args.moment} mN m")
+    print(f"  Newton iterations: {int(sol.num_steps)}, u(0) = {float(sol.u0):.9f} 1/m")
+    print()
+    print(f"tip pose p = [x, y, theta] = [{p[0] * 1e3:.6f} mm, {p[1] * 1e3:.6f} mm, "
+          f"{p[2]:.6f} rad ({np.degrees(p[2]):.4f} deg)]")
+    print()
+    print("J = dp/dtau  (rows x, y [m/(N m)], theta [rad/(N m)]):")
+    print(J)
+    print("C = dp/dF    (rows x, y [m/N], theta [rad/N]):")
+    print(C)
+    sj = np.linalg.svd(J[:2], compute_uv=False)
+    sc = np.linalg.svd(C[:2], compute_uv=False)
+    print()
+    print(f"singular values of J's position rows: {sj[0]:.4g}, {sj[1]:.4g} m/(N m) "
+          f"(ratio {sj[0] / sj[1]:.0f})")
+    print(f"singular values of C's position rows: {sc[0]:.4g}, {sc[1]:.4g} m/N "
+          f"(ratio {sc[0] / sc[1]:.0f})")
+    return 0

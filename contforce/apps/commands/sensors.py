@@ -1,0 +1,437 @@
+"""`contforce sensors`: a sensor-accuracy study from a TOML config.
+
+    [robot]   as for `contforce sweep`, any registered model
+    [sensors] the keys of `study_keys(robot)` below (every one documented in the
+              README): named by the model's entry (its actuator key, its sensor σ
+              keys, its `study` defaults), so a new model needs no code here
+
+Writes to DIR: `sensitivities.csv` (which sensor improvement buys most: the bound's
+gradient and elasticity for every sensor, and a filter's Monte Carlo RMSE gradient
+through the filter and the solver), `bound_map.csv` (worst/best-direction force σ,
+the least observable direction and the required pose accuracy over a grid of
+two actuators),
+`allocation.csv` (the optimal split of the sensor budget), `directions.csv`, the
+resolved `config.json` and plots of each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import (
+    FILTERS, ConfigError, atomic_write, build_model, check_out_dir, check_type, model_entry, parse_robot,
+    parse_toml, reject_unknown, table)
+
+# Units of the config keys, by the suffix of their names: SI per config unit.
+UNITS = {"mm": 1e-3, "deg": math.pi / 180, "mNm": 1e-3, "mN": 1e-3, "N": 1.0, "Nm": 1.0}
+
+
+def _unit(key: str) -> tuple[str, float]:
+    unit = key.rsplit("_", 1)[-1]
+    return unit, UNITS[unit]
+
+
+def study_keys(robot: dict) -> dict:
+    """The `[sensors]` keys for the model a validated `[robot]` dict names: `{key:
+    (type, default, meaning)}`. The actuator keys are named by the model's entry
+    (`tau_mNm` for the planar robot, `tension_N` for the spatial one), the sensor σ
+    keys are the model's case keys."""
+    entry = model_entry(robot.get("model", "planar"))
+    model = build_model(robot)
+    st = entry.study
+    pre, unit, _ = st["actuation"]
+    lo1, lo2 = st["grid"]
+    return {
+        f"{pre}_{unit}": (list, st["configuration"], f"the configuration studied: {pre} per actuator ({unit})"),
+        "force_mN": (list, [0.0] * model.load_dim, "the load there (mN)"),
+        **entry.sensor_keys,
+        "measurements": (int, 100, "independent measurements at a configuration (the paper's better sensor: 100)"),
+        "target_force_sigma_mN": (float, 5.0, "force σ to resolve in every direction (mN)"),
+        "grid_actuators": (list, [1, 2], ("the two actuators (1-based) the workspace map varies; the others are "
+                                          "held at the studied configuration")),
+        f"grid_{pre}1_{unit}": (list, lo1, f"range of the first grid actuator's {pre} ({unit})"),
+        f"grid_{pre}2_{unit}": (list, lo2, f"range of the second grid actuator's {pre} ({unit})"),
+        "grid_points": (int, st["grid_points"], "grid points per axis"),
+        "cost_weights": (list, None, "cost of each sensor σ at its given value (default 1 each); cost ∝ w/σ²"),
+        f"allocation_{pre}_{unit}": (list, st["allocation"],
+                                     f"configurations whose mean worst force σ the allocation minimises ({unit})"),
+        "mc_filter": (str, "paper", "filter for the Monte Carlo RMSE sensitivity"),
+        "mc_scenario": (str, st["mc_scenario"], "scenario for it: " + " or ".join(map(repr, entry.scenarios))),
+        "mc_trials": (int, st.get("mc_trials", 32), "trials for it (0 skips it)"),
+    }
+
+
+def sensor_layout(robot: dict, model) -> list[str]:
+    """The sensor σ key that sets each tangent component of the measurement (read
+    off the model entry's `sensor_sigmas` by doubling each key in turn)."""
+    entry = model_entry(robot.get("model", "planar"))
+    values = {k: v[1] for k, v in entry.sensor_keys.items()}
+    base = np.asarray(entry.sensor_sigmas(values, model))
+    layout = [None] * len(base)
+    for key in entry.sensor_keys:
+        bumped = np.asarray(entry.sensor_sigmas({**values, key: 2 * values[key]}, model))
+        for i in np.flatnonzero(bumped != base):
+            layout[i] = key
+    assert None not in layout, "every measurement component has a sensor key"
+    return layout
+
+
+def parse_sensor_config(text: str | None, source: str = "config") -> dict:
+    raw = parse_toml(text, source)
+    reject_unknown("", raw, {"robot", "sensors"})
+    robot = parse_robot(table("robot", raw.get("robot", {})))
+    entry = model_entry(robot.get("model", "planar"))
+    if entry.sensor_sigmas is None or not entry.study:
+        raise ConfigError(f"robot.model: contforce sensors needs the sensor σ keys and study defaults of the model, "
+                          f"which {robot.get('model', 'planar')!r} does not register")
+    model = build_model(robot)
+    if any(name.startswith("M") for name in model.load_names):
+        raise ConfigError(f"robot.load: contforce sensors studies a force (its worst-direction σ in N); the load "
+                          f"{list(model.load_names)} mixes forces and moments, whose directions have no common scale")
+    keys = study_keys(robot)
+    pre, unit, _ = entry.study["actuation"]
+    act, grid1, grid2, alloc = f"{pre}_{unit}", f"grid_{pre}1_{unit}", f"grid_{pre}2_{unit}", f"allocation_{pre}_{unit}"
+    n, d, m = model.num_actuators, model.load_dim, model.measurement_space.dim
+    sens = table("sensors", raw.get("sensors", {}))
+    reject_unknown("sensors", sens, keys)
+    cfg = {}
+    for key, (kind, default, _) in keys.items():
+        value = sens.get(key, default)
+        where = f"sensors.{key}"
+        if value is None:
+            cfg[key] = None
+            continue
+        if key == alloc:
+            if not (isinstance(value, list) and value and all(isinstance(r, list) for r in value)):
+                raise ConfigError(f"{where} must be a list of {pre} vectors, got {value!r}")
+            cfg[key] = [check_type(f"{where}[{i}]", r, list) for i, r in enumerate(value)]
+            if any(len(r) != n for r in cfg[key]):
+                raise ConfigError(f"{where}: every {pre} vector needs {n} values")
+            continue
+        if key == "grid_actuators":
+            if not (isinstance(value, list) and len(value) == 2 and all(isinstance(i, int) for i in value)
+                    and all(1 <= i <= n for i in value) and value[0] != value[1]):
+                raise ConfigError(f"{where} must be two different actuator numbers from 1 to {n}, got {value!r}")
+            cfg[key] = list(value)
+            continue
+        value = check_type(where, value, kind)
+        if kind in (int, float) and key != "mc_trials" and value <= 0:
+            raise ConfigError(f"{where} must be positive, got {value!r}")
+        if key == "mc_trials" and value < 0:
+            raise ConfigError(f"{where} must be non-negative, got {value!r}")
+        cfg[key] = value
+    lengths = {act: n, "force_mN": d, grid1: 2, grid2: 2, "cost_weights": m}
+    for key, size in lengths.items():
+        if cfg[key] is not None and len(cfg[key]) != size:
+            raise ConfigError(f"sensors.{key} must have {size} values, got {len(cfg[key])}")
+    if cfg["cost_weights"] is not None and min(cfg["cost_weights"]) <= 0:
+        raise ConfigError("sensors.cost_weights must be positive")
+    if n < 2:
+        raise ConfigError("contforce sensors maps the workspace over two actuators: the robot needs at least 2")
+    for key in (grid1, grid2):
+        if cfg[key][1] <= cfg[key][0]:
+            raise ConfigError(f"sensors.{key} must be [low, high] with low < high")
+    if cfg["grid_points"] < 2:
+        raise ConfigError("sensors.grid_points must be at least 2")
+    if cfg["mc_filter"] not in FILTERS:
+        raise ConfigError(f"sensors.mc_filter must be one of {', '.join(FILTERS)}, got {cfg['mc_filter']!r}")
+    if cfg["mc_scenario"] not in entry.scenarios:
+        raise ConfigError(f"sensors.mc_scenario must be one of {', '.join(entry.scenarios)}, "
+                          f"got {cfg['mc_scenario']!r}")
+    return {"robot": robot, "sensors": cfg}
+
+
+def _csv(path: Path, header, rows) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow([repr(float(v)) if isinstance(v, (float, np.floating)) else v for v in r])
+    atomic_write(path, buf.getvalue())
+
+
+def _bound_rows(kind: str, d: int) -> list[str]:
+    """Row names of `directions.csv` for d principal directions, smallest first."""
+    first, last = ("best", "worst") if kind == "bound" else ("max", "min")
+    if d == 1:  # a force of known direction: one σ
+        return [kind]
+    return [f"{kind}_{first}"] + [f"{kind}_{i + 1}" for i in range(1, d - 1)] + [f"{kind}_{last}"]
+
+
+def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+    import optimistix as optx
+
+    from contforce import analysis as an
+    from .. import build_filter, case_keys, fill_filter_defaults
+    from contforce.simulation import monte_carlo_rmse
+
+    out = check_out_dir(out)
+    s = config["sensors"]
+    entry = model_entry(config["robot"].get("model", "planar"))
+    robot = build_model(config["robot"])
+    pre, a_unit, a_si = entry.study["actuation"]
+    N = s["measurements"]
+    layout = sensor_layout(config["robot"], robot)
+    sig1 = np.asarray(entry.sensor_sigmas({k: s[k] for k in entry.sensor_keys}, robot), dtype=float)
+    m = len(sig1)
+    names = an.sensor_names(robot)
+    display = [(names[i], *_display_unit(layout[i])) for i in range(m)]  # (name, unit, SI -> unit)
+    sig = jnp.asarray(sig1 / math.sqrt(N))  # the σ's of the N-measurement mean
+    tau = jnp.asarray(s[f"{pre}_{a_unit}"]) * a_si
+    F = jnp.asarray(s["force_mN"]) * 1e-3
+    target = s["target_force_sigma_mN"] * 1e-3
+    k_pose = robot.output_space.dim
+    pose_keys = list(dict.fromkeys(layout[:k_pose]))  # the pose sensor's keys, in order
+    load_names = list(robot.load_names)
+    results = {}
+
+    # one compiled map of J and C: the grid, the studied configuration, the allocation's
+    g = s["grid_points"]
+    ia, ib = (i - 1 for i in s["grid_actuators"])
+    t1 = np.linspace(*s[f"grid_{pre}1_{a_unit}"], g) * a_si
+    t2 = np.linspace(*s[f"grid_{pre}2_{a_unit}"], g) * a_si
+    pairs = np.asarray(an.workspace_grid(t1, t2))
+    grid = np.tile(np.asarray(tau), (len(pairs), 1))
+    grid[:, ia], grid[:, ib] = pairs[:, 0], pairs[:, 1]
+    alloc_taus = jnp.asarray(s[f"allocation_{pre}_{a_unit}"]) * a_si
+    everything = an.bound_map(robot, jnp.concatenate([jnp.asarray(grid), tau[None], alloc_taus]), F, sig)
+    G = len(grid)
+    bmap = an.BoundMap(*(a[:G] for a in everything))
+    J0, C0 = everything.J[G], everything.C[G]
+    Ja, Ca = everything.J[G + 1:], everything.C[G + 1:]
+    if not (np.all(np.isfinite(np.asarray(J0))) and np.all(np.isfinite(np.asarray(C0)))):
+        raise ConfigError(f"sensors.{pre}_{a_unit}: the model solve failed at the studied configuration")
+    if not np.all(np.isfinite(np.asarray(Ca))):
+        raise ConfigError(f"sensors.allocation_{pre}_{a_unit}: the model solve failed at one of its configurations")
+    failed_grid = int(np.sum(~np.isfinite(np.asarray(bmap.C)).all(axis=(1, 2))))
+
+    # 1. sensable directions and sensitivities at the configuration
+    @eqx.filter_jit
+    def at_configuration(J, C, sig):
+        halved = jax.vmap(lambda i: an.worst_force_sigma_from_jacobians(
+            J, C, sig * jnp.where(jnp.arange(m) == i, 0.5, 1.0)))
+        return (an.sensable_directions_from_jacobians(J, C, sig, an.position_rows(robot)),
+                an.bound_sensitivities_from_jacobians(J, C, sig),
+                an.required_pose_scale_from_jacobians(J, C, sig, target), halved(jnp.arange(m)))
+
+    dirs, sens, req, halved = at_configuration(J0, C0, sig)
+    mc_grad = [math.nan] * m
+    mc_value = math.nan
+    if s["mc_trials"] > 0:
+        scenario = entry.scenarios[s["mc_scenario"]](robot)
+        params = {k: v[1] for k, v in case_keys(config["robot"]).items()}
+        params["filter"] = s["mc_filter"]
+        fill_filter_defaults(params)
+        f = lambda sg: monte_carlo_rmse(robot, scenario, lambda Q: build_filter(params, Q, robot), sg,
+                                        num_trials=s["mc_trials"], num_average=N, final_steps=10)
+        value, grad = eqx.filter_jit(lambda sg: (f(sg), jax.jacfwd(f)(sg)))(jnp.asarray(sig1))
+        mc_value, mc_grad = float(value), np.asarray(grad)
+    rows = []
+    for i, (name, unit, k) in enumerate(display):
+        rows.append([name, float(sig1[i] * k), unit, float(sens.gradient[i] / math.sqrt(N) / k * 1e3),
+                     float(sens.elasticity[i]),
+                     float(halved[i] * 1e3),
+                     float(mc_grad[i] / k * 1e3),
+                     float(mc_grad[i] * sig1[i] / mc_value) if s["mc_trials"] > 0 else math.nan])
+    _csv_header = ["sensor", "sigma", "unit", "d_worst_force_sigma_mN_per_unit", "bound_elasticity",
+                   "worst_force_sigma_if_halved_mN", "d_mc_rmse_mN_per_unit", "mc_rmse_elasticity"]
+    out.mkdir(parents=True, exist_ok=True)
+    _csv(out / "sensitivities.csv", _csv_header, rows)
+    d = len(load_names)
+    r = len(dirs.compliance_singular_values)
+    _csv(out / "directions.csv", ["kind", "sigma_or_singular_value", "unit", *(f"direction_{n}" for n in load_names)],
+         [[row, float(dirs.sigma[i] * 1e3), "mN", *np.asarray(dirs.directions[:, i]).tolist()]
+          for i, row in enumerate(_bound_rows("bound", d))]
+         + [[row, float(dirs.compliance_singular_values[i]), "m/N", *np.asarray(dirs.compliance_directions[:, i]).tolist()]
+            for i, row in enumerate(_bound_rows("compliance", r))])
+    results.update(worst=float(sens.worst_sigma), sensitivities=rows, required=req, mc_value=mc_value)
+
+    # 2. the workspace map and the required pose accuracy there
+    rmap = an.required_pose_scale_map(bmap, sig, target)
+    scale = np.asarray(rmap.scale)
+    act_names = robot.actuator_names
+    map_rows = []
+    for j in range(len(grid)):
+        map_rows.append([float(grid[j, ia] / a_si), float(grid[j, ib] / a_si), float(bmap.worst_sigma[j] * 1e3),
+                         float(bmap.best_sigma[j] * 1e3), *np.asarray(bmap.worst_direction[j]).tolist(),
+                         float(scale[j]), *(float(scale[j] * s[key]) for key in pose_keys),
+                         int(rmap.feasible[j])])
+    _csv(out / "bound_map.csv", [f"{act_names[ia]}_{a_unit}", f"{act_names[ib]}_{a_unit}", "worst_force_sigma_mN",
+                                 "best_force_sigma_mN", *(f"worst_direction_{n}" for n in load_names),
+                                 "required_pose_scale", *(f"required_{key}" for key in pose_keys), "feasible"],
+         map_rows)
+
+    # 3. the optimal allocation of the sensor budget
+    weights = np.ones(m) if s["cost_weights"] is None else np.asarray(s["cost_weights"])
+    w_si = weights * np.asarray(sig) ** 2  # cost of sensor i = weights_i (σ_i,given / σ_i)²
+    alloc = an.allocate_budget(Ja, Ca, sig, w_si)
+    a_sig = np.asarray(alloc.sigmas) * math.sqrt(N)
+    alloc_rows = [[name, float(sig1[i] * k), float(a_sig[i] * k), unit, float(alloc.share[i]),
+                   float(weights[i] / weights.sum())] for i, (name, unit, k) in enumerate(display)]
+    _csv(out / "allocation.csv", ["sensor", "given_sigma", "optimal_sigma", "unit", "optimal_budget_share",
+                                  "given_budget_share"], alloc_rows)
+    results.update(allocation=alloc, map=bmap, rmap=rmap, grid=(t1, t2), failed_grid=failed_grid)
+
+    atomic_write(out / "config.json", json.dumps(config, indent=2) + "\n")
+    labels = [f"{act_names[ia]} ({a_unit})", f"{act_names[ib]} ({a_unit})", 1 / a_si]
+    _plots(out, robot, tau, F, dirs, rows, (t1, t2), labels, bmap, rmap, alloc_rows, alloc, s, pose_keys,
+           entry.study.get("draw"))
+
+    echo(f"contforce sensors: robot at {pre} = {s[f'{pre}_{a_unit}']} {a_unit}, F = {s['force_mN']} mN, "
+         f"{N} measurement(s) averaged")
+    worst_dir = ", ".join(f"{v:+.3f}" for v in np.asarray(dirs.directions[:, -1]))
+    echo(f"  worst-direction force sigma (CRLB): {sens.worst_sigma * 1e3:.2f} mN along "
+         f"[{worst_dir}]; best {dirs.sigma[0] * 1e3:.2f} mN")
+    best = int(np.argmax(np.asarray(sens.elasticity)))
+    echo(f"  improving {display[best][0]} buys most: elasticity {float(sens.elasticity[best]):.2f} "
+         "(% change of the worst force sigma per % change of that sensor's sigma)")
+    if bool(req.feasible):
+        limits = " and ".join(f"{key.split('_sigma')[0]} sigma <= {float(req.scale) * s[key]:.4g} {_unit(key)[0]}"
+                              for key in pose_keys)
+        echo(f"  to resolve {s['target_force_sigma_mN']} mN in every direction here: {limits} "
+             f"(scale {float(req.scale):.4g})")
+    else:
+        echo(f"  {s['target_force_sigma_mN']} mN cannot be resolved here by any pose sensor: the actuator "
+             f"noise alone limits the worst force sigma to {float(req.limit) * 1e3:.2f} mN")
+    feas = np.asarray(rmap.feasible)
+    echo(f"  workspace map: target reachable at {feas.mean():.0%} of {len(feas)} grid points"
+         + (f" ({failed_grid} where the model solve failed)" if failed_grid else ""))
+    echo(f"  optimal budget split: mean worst force sigma {float(alloc.objective) * 1e3:.2f} mN "
+         f"against {float(alloc.baseline) * 1e3:.2f} mN for the given sensors, same cost "
+         f"({'converged' if alloc.result == optx.RESULTS.successful else 'NOT converged'}, "
+         f"{int(alloc.num_steps)} BFGS steps)")
+    return results
+
+
+def _display_unit(key: str) -> tuple[str, float]:
+    """A sensor key's display unit and the factor from SI to it."""
+    unit, si = _unit(key)
+    return unit, 1.0 / si
+
+
+def _plots(out, robot, tau, F, dirs, rows, grid, labels, bmap, rmap, alloc_rows, alloc, s, pose_keys, draw):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    from contforce import plot as cfp
+
+    t1, t2 = grid
+    g = len(t1)
+    xlabel, ylabel, k_act = labels
+    ext = [t1[0] * k_act, t1[-1] * k_act, t2[0] * k_act, t2[-1] * k_act]
+    ia, ib = (i - 1 for i in s["grid_actuators"])
+    first = pose_keys[0]
+    with plt.rc_context(cfp.STYLE):
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.5, 4.2), layout="constrained")
+        worst = np.asarray(bmap.worst_sigma).reshape(g, g) * 1e3
+        finite = np.where(np.isfinite(worst), worst, np.nan)
+        im = a1.imshow(finite, origin="lower", extent=ext, aspect="auto",
+                       norm=LogNorm(vmin=np.nanmin(finite), vmax=np.nanmax(finite)), cmap="viridis")
+        fig.colorbar(im, ax=a1, label="worst-direction force σ (mN)")
+        a1.contour(t1 * k_act, t2 * k_act, finite, levels=[s["target_force_sigma_mN"]], colors="w", linewidths=1.2)
+        a1.plot(float(tau[ia]) * k_act, float(tau[ib]) * k_act, "r*", ms=10, label="studied configuration")
+        a1.set_xlabel(xlabel)
+        a1.set_ylabel(ylabel)
+        a1.set_title(f"Cramér–Rao bound over the workspace (white: {s['target_force_sigma_mN']} mN)")
+        a1.legend(loc="upper left")
+        scale = np.asarray(rmap.scale).reshape(g, g) * s[first]
+        feas = np.asarray(rmap.feasible).reshape(g, g)
+        shown = np.where(feas & np.isfinite(scale) & (scale > 0), scale, np.nan)
+        im2 = a2.imshow(shown, origin="lower", extent=ext, aspect="auto", norm=LogNorm(), cmap="magma")
+        others = ", ".join(k.split("_sigma")[0] for k in pose_keys[1:])
+        fig.colorbar(im2, ax=a2, label=f"required {first.split('_sigma')[0]} σ ({_unit(first)[0]})"
+                     + (f"; {others} σ scaled alike" if others else ""))
+        a2.set_xlabel(xlabel)
+        a2.set_ylabel(ylabel)
+        a2.set_title(f"pose accuracy needed to resolve {s['target_force_sigma_mN']} mN (blank: impossible)")
+        fig.savefig(out / "bound_map.png")
+        plt.close(fig)
+
+        m = len(rows)
+        fig, (b1, b2) = plt.subplots(1, 2, figsize=(max(10.5, 0.35 * m * 2), 3.8), layout="constrained")
+        names = [r[0] for r in rows]
+        x = np.arange(len(names))
+        b1.bar(x - 0.2, [r[4] for r in rows], 0.4, label="Cramér–Rao bound (worst direction)")
+        if s["mc_trials"] > 0:
+            b1.bar(x + 0.2, [r[7] for r in rows], 0.4, label=f"Monte Carlo RMSE, {s['mc_filter']} filter")
+        b1.set_xticks(x, names, rotation=90 if m > 12 else 0)
+        b1.set_ylabel("elasticity d log σ_F / d log σ_i")
+        b1.set_title("which sensor improvement buys most")
+        b1.legend()
+        b2.bar(x - 0.2, [r[1] / r[1] for r in alloc_rows], 0.4, label="given", color="0.6")
+        b2.bar(x + 0.2, [r[2] / r[1] for r in alloc_rows], 0.4, label="optimal (same budget)", color="tab:green")
+        b2.set_yscale("log")
+        b2.set_xticks(x, names, rotation=90 if m > 12 else 0)
+        b2.set_ylabel("σ relative to the given sensor")
+        b2.set_title(f"budget allocation: mean worst σ {float(alloc.baseline) * 1e3:.1f} → "
+                     f"{float(alloc.objective) * 1e3:.1f} mN")
+        b2.legend()
+        fig.savefig(out / "sensitivities.png")
+        plt.close(fig)
+
+        _directions_plot(out, robot, tau, F, dirs, draw)
+
+
+def _directions_plot(out, robot, tau, F, dirs, draw):
+    """The force bound's 1σ ellipse (2-D) or ellipsoid (3-D) with its worst σ drawn
+    as 20 mm, on the robot where the model entry says how (`study["draw"]`), else
+    in force space: the short axes are the sensable directions."""
+    import matplotlib.pyplot as plt
+
+    from contforce import plot as cfp
+
+    V, sg = np.asarray(dirs.directions), np.asarray(dirs.sigma)
+    B = V @ np.diag(sg**2) @ V.T
+    worst_mN = max(float(sg[-1]) * 1e3, 1e-12)
+    label = f"force bound 1σ (worst {worst_mN:.1f} mN = 20 mm)"
+    if draw is not None:
+        fig, ax = draw(robot, tau, F, B, 20.0 / worst_mN, label)
+    else:
+        fig, ax = plt.subplots(figsize=(5.5, 5), layout="constrained")
+        if len(sg) >= 2:
+            cfp.plot_ellipse(ax, B[:2, :2], color=cfp.FORCE_COLOR, label="force bound 1σ (mN)")
+            ax.set_xlabel(f"{robot.load_names[0]} (mN)")
+            ax.set_ylabel(f"{robot.load_names[1]} (mN)")
+            ax.set_aspect("equal")
+            ax.autoscale()
+        ax.legend(loc="lower left")
+    ax.set_title("sensable (short axes) and insensable (long axes) force directions")
+    fig.savefig(out / "directions.png")
+    plt.close(fig)
+
+
+# --- the command ---
+
+PARSER = dict(help="sensor-accuracy study: sensitivities, required accuracy, budget allocation",
+        description="How accurate must the sensors be? Gradients of the Cramér–Rao bound and of a "
+        "filter's Monte Carlo RMSE with respect to every sensor, the required pose accuracy over the "
+        "workspace, and the optimal split of a sensor budget (default: the paper's robot and Q).")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", nargs="?", default=None, metavar="CONFIG.toml",
+                     help="[robot] and [sensors] tables (default: the paper's robot and Q)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    from .. import read_text
+
+    config = parse_sensor_config(read_text(args.config), source=args.config or "")
+    run_sensor_study(config, args.out)
+    print(f"contforce: wrote {args.out}/ (sensitivities.csv, bound_map.csv, allocation.csv, "
+          "directions.csv and plots)")
+    return 0

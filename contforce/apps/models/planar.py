@@ -1,0 +1,62 @@
+"""`[robot] model = "planar"` (the default): how the commands build and measure the
+paper's planar robot; its keys, sensors and scenarios."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._registry import ModelEntry, signature_defaults
+
+MNM = 1e-3
+
+
+def _draw_planar_bound(robot, tau, F, B, scale, label):
+    """`contforce sensors`' directions picture: the backbone and the force bound B
+    (N²) as an ellipse at the tip, `scale` mm per mN."""
+    import matplotlib.pyplot as plt
+
+    from contforce import plot as cfp
+
+    fig, ax = plt.subplots(figsize=(5.5, 5), layout="constrained")
+    cfp.plot_robot(ax, robot, tau, F, label="backbone")
+    p = cfp.backbone(robot, tau, F)[-1]
+    cfp.plot_ellipse(ax, np.asarray(B) * scale**2, center=p, color=cfp.FORCE_COLOR, label=label)
+    ax.legend(loc="lower left")
+    return fig, ax
+
+
+def planar_entry() -> ModelEntry:
+    from contforce.planar import PlanarTendonRobot, paper_test1, paper_test2
+
+    keys = signature_defaults(PlanarTendonRobot, {
+        "length": (float, "backbone length (m)"),
+        "diameter": (float, "backbone diameter (m)"),
+        "youngs_modulus": (float, "Young's modulus (Pa)"),
+        "tendon_terminations": (list, "arc lengths where the tendons end (m); default L/2, L"),
+    })
+
+    def build(values):
+        kwargs = dict(values)
+        if "tendon_terminations" in kwargs:
+            kwargs["tendon_terminations"] = tuple(kwargs["tendon_terminations"])
+        return PlanarTendonRobot(**kwargs)
+
+    def sigmas(v, model):
+        return np.array([v["position_sigma_mm"] * 1e-3] * 2 + [math.radians(v["angle_sigma_deg"])]
+                        + [v["tau_sigma_mNm"] * MNM] * model.num_actuators)
+
+    return ModelEntry(
+        name="planar", build=build, keys=keys,
+        sensor_keys={
+            "position_sigma_mm": (float, 1.0, "tip-position sensor σ per axis (mm)"),
+            "angle_sigma_deg": (float, 1.0, "tip-angle sensor σ (deg)"),
+            "tau_sigma_mNm": (float, 1.0, "actuator-moment sensor σ per tendon (mN m)"),
+        },
+        sensor_sigmas=sigmas,
+        scenarios={"test1": lambda model: paper_test1(), "test2": lambda model: paper_test2()},
+        study=dict(actuation=("tau", "mNm", MNM), configuration=[12.0, 6.0], grid=([-15.0, 15.0], [-15.0, 15.0]),
+                   grid_points=31, allocation=[[12.0, 6.0], [6.0, 3.0], [-6.0, -3.0], [-12.0, -6.0]],
+                   mc_scenario="test2", draw=_draw_planar_bound),
+    )
