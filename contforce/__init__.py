@@ -84,6 +84,13 @@ from .analysis import (
 )
 from .estimation import (
     AbstractForceFilter as AbstractForceFilter,
+    AbstractLineSearch as AbstractLineSearch,
+    AbstractWindowLinearization as AbstractWindowLinearization,
+    BacktrackingLineSearch as BacktrackingLineSearch,
+    ExactLinearization as ExactLinearization,
+    FullStep as FullStep,
+    JumpTest as JumpTest,
+    StoredLinearization as StoredLinearization,
     FilterStep as FilterStep,
     GaussianState as GaussianState,
     IteratedEKF as IteratedEKF,

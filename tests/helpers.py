@@ -1,4 +1,15 @@
-"""Shared by the tests."""
+"""Shared by the tests: the paper's robot and its sensor, one central-difference
+oracle, one tree comparison, the exact Kalman filter."""
+
+import numpy as np
+
+import contforce as cf
+
+#: The paper's robot, its actuation of Fig. 3 (N m) and its sensor covariance (1 mm,
+#: 1°, 1 mN m), shared by the planar tests.
+PAPER_ROBOT = cf.PlanarTendonRobot()
+PAPER_TAU = np.array([12e-3, 6e-3])
+PAPER_Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
 
 #: Trials per compiled call in every Monte Carlo of the tests (`device_batch`): one
 #: width, so a filter is compiled once per scenario length whatever the trial count,
@@ -32,3 +43,27 @@ def exact_kalman(J, C, h0, Q, W_tau, W_F, P_F0, zs, tau0_scale=100.0):
         P = (np.eye(n + d) - K @ H) @ P
         out.append((x[n:].copy(), P[n:, n:].copy()))
     return out
+
+
+def central_difference(f, x, h):
+    """The Jacobian of `f` (an array to an array, evaluated in NumPy) at `x` by central
+    differences with step `h` (a scalar, or one per component): the oracle the exact
+    derivatives are checked against, never the product."""
+    x = np.asarray(x, dtype=float)
+    steps = np.broadcast_to(np.asarray(h, dtype=float), x.shape)
+    columns = []
+    for i in np.ndindex(x.shape):
+        e = np.zeros_like(x)
+        e[i] = steps[i]
+        columns.append((np.asarray(f(x + e), dtype=float) - np.asarray(f(x - e), dtype=float)) / (2 * steps[i]))
+    return np.stack(columns, axis=-1).reshape(np.shape(columns[0]) + x.shape)
+
+
+def tree_allclose(a, b, *, rtol=1e-7, atol=0.0) -> bool:
+    """Whether two pytrees have the same structure and every leaf is close."""
+    import jax
+
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    return ta == tb and all(np.allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol, equal_nan=True)
+                            for x, y in zip(la, lb))

@@ -6,25 +6,14 @@ import numpy as np
 import pytest
 
 import contforce as cf
-from helpers import DEVICE_BATCH
+from helpers import DEVICE_BATCH, PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, central_difference
 
-ROBOT = cf.PlanarTendonRobot()
-TAU = np.array([12e-3, 6e-3])
-Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
 SIGMA_F = np.eye(2) * 1e-4
 
 
 def _fd_jacobians(tau, F, h=1e-7):
-    def g(x):
-        return np.asarray(ROBOT.tip_pose(jnp.asarray(x[:2]), jnp.asarray(x[2:])))
-
-    x = np.concatenate([tau, F])
-    cols = []
-    for i in range(4):
-        e = np.zeros(4)
-        e[i] = h
-        cols.append((g(x + e) - g(x - e)) / (2 * h))
-    D = np.stack(cols, axis=1)
+    D = central_difference(lambda x: ROBOT.tip_pose(jnp.asarray(x[:2]), jnp.asarray(x[2:])),
+                           np.concatenate([tau, F]), h)
     return D[:, :2], D[:, 2:]
 
 

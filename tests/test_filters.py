@@ -7,11 +7,8 @@ import numpy as np
 import pytest
 
 import contforce as cf
-from helpers import DEVICE_BATCH, exact_kalman
+from helpers import DEVICE_BATCH, PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, exact_kalman
 
-ROBOT = cf.PlanarTendonRobot()
-Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
-TAU = np.array([12e-3, 6e-3])
 W_TAU = np.eye(2) * (0.5e-3) ** 2
 W_F = np.eye(2) * (2e-3) ** 2
 P_F0 = np.eye(2) * 0.1**2

@@ -8,14 +8,12 @@ import pytest
 from reference import EI, closed_form_two_arc, scipy_tip_pose
 
 import contforce as cf
-import contforce.planar._solve as shooting
-from contforce.numerics import ShootingParams
-from contforce.numerics._shooting import _newton_residual
+from contforce.numerics import AbstractExplicitRungeKutta, ShootingParams, ShootingProblem, shoot, shooting_result
+from helpers import PAPER_ROBOT as ROBOT, central_difference
 
 MNM = 1e-3  # N m per mN m
 MN = 1e-3  # N per mN
 
-ROBOT = cf.PlanarTendonRobot()
 TAU_PAPER = jnp.array([12.0, 6.0]) * MNM
 
 
@@ -61,22 +59,13 @@ def test_spec_values_at_paper_tau():
     assert sc[0] / sc[1] == pytest.approx(275, rel=0.01)
 
 
-def _central_difference(f, x, h):
-    cols = []
-    for i in range(x.shape[0]):
-        e = np.zeros(x.shape[0])
-        e[i] = h
-        cols.append((np.asarray(f(x + e)) - np.asarray(f(x - e))) / (2 * h))
-    return np.stack(cols, axis=-1)
-
-
 @pytest.mark.parametrize("seed", [2, 3, 4])
 def test_jacobians_match_finite_differences(seed):
     taus, Fs = _random_loads(seed, 1)
     tau, F = jnp.asarray(taus[0]), jnp.asarray(Fs[0])
     J, C = ROBOT.jacobians(tau, F)
-    J_fd = _central_difference(lambda t: ROBOT.tip_pose(t, F), tau, 1e-6)
-    C_fd = _central_difference(lambda f: ROBOT.tip_pose(tau, f), F, 1e-6)
+    J_fd = central_difference(lambda t: ROBOT.tip_pose(t, F), tau, 1e-6)
+    C_fd = central_difference(lambda f: ROBOT.tip_pose(tau, f), F, 1e-6)
     np.testing.assert_allclose(np.asarray(J), J_fd, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(np.asarray(C), C_fd, rtol=1e-5, atol=1e-7)
 
@@ -188,7 +177,7 @@ def test_second_derivatives_through_jacobians():
         return jnp.linalg.slogdet(C[:2])[1]
 
     g = jax.grad(log_det)(TAU_PAPER)
-    fd = _central_difference(log_det, TAU_PAPER, 1e-6)
+    fd = central_difference(log_det, TAU_PAPER, 1e-6)
     np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5)
 
 
@@ -199,19 +188,24 @@ def test_vmap_matches_a_loop():
     np.testing.assert_allclose(np.asarray(batched), looped, rtol=0, atol=1e-14)
 
 
-def test_no_recompilation_across_calls(monkeypatch):
-    traces = []
-    original = shooting.integrate_rod
+#: Every trace of `CountingRungeKutta.step` (a Python side effect: it runs when a
+#: program is traced, never when a compiled one runs).
+TRACES = []
 
-    def counting(*args, **kwargs):
-        traces.append(1)
-        return original(*args, **kwargs)
 
-    monkeypatch.setattr(shooting, "integrate_rod", counting)
+class CountingRungeKutta(AbstractExplicitRungeKutta):
+    """The unrolled Tsit5 step, counting its traces."""
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        TRACES.append(1)
+        return cf.UnrolledRungeKutta.step(self, terms, t0, t1, y0, args, solver_state, made_jump)
+
+
+def test_no_recompilation_across_calls():
     # A solver configuration that no other test compiles, so the first call traces.
-    solver = cf.ShootingSolver(steps_per_segment=11)
+    solver = cf.ShootingSolver(ode_solver=CountingRungeKutta(), steps_per_segment=11)
     ROBOT.tip_pose(TAU_PAPER, jnp.zeros(2), solver=solver).block_until_ready()
-    first = len(traces)
+    first = len(TRACES)
     assert first > 0
     ROBOT.tip_pose(TAU_PAPER * 0.5, jnp.array([0.01, 0.02]), solver=solver).block_until_ready()
     other_robot = cf.PlanarTendonRobot(length=0.2, diameter=1e-3)
@@ -219,10 +213,11 @@ def test_no_recompilation_across_calls(monkeypatch):
     # an eager throw=True call runs the throw=False program and raises in Python: one
     # program for `tip_pose` (throw=True) and `solve` (throw=False)
     assert bool(ROBOT.solve(TAU_PAPER, jnp.zeros(2), solver=solver).converged)
-    assert len(traces) == first
+    assert len(TRACES) == first
     # a different static configuration does trace again (the counter can fail)
-    ROBOT.tip_pose(TAU_PAPER, jnp.zeros(2), solver=cf.ShootingSolver(steps_per_segment=13))
-    assert len(traces) > first
+    ROBOT.tip_pose(TAU_PAPER, jnp.zeros(2), solver=cf.ShootingSolver(ode_solver=CountingRungeKutta(),
+                                                                      steps_per_segment=13))
+    assert len(TRACES) > first
 
 
 def test_warm_start_gives_the_same_root_in_fewer_steps():
@@ -344,18 +339,61 @@ def test_past_buckling_is_either_a_true_equilibrium_or_a_reported_failure():
             assert np.all(np.isnan(np.asarray(sol.tip_pose)))
 
 
-def test_newton_residual_derivatives_match_finite_differences():
-    """The shooting residual's custom JVP (value and slope from one integration) in u(0)
-    and in τ and F, against central differences."""
-    params = lambda t, f: ShootingParams(jnp.concatenate([t, f]), (shooting.without_solver(ROBOT), jnp.zeros(())))  # noqa: E731
-    problem = shooting._problem(cf.ShootingSolver())
-    residual = lambda u, t, f: _newton_residual(u, params(t, f), problem)  # noqa: E731
-    u, F = jnp.array(1.0), jnp.array([30.0, 30.0]) * MN
-    d_u, d_tau, d_F = jax.jacfwd(residual, argnums=(0, 1, 2))(u, TAU_PAPER, F)
-    h = 1e-6
-    fd_u = (residual(u + h, TAU_PAPER, F) - residual(u - h, TAU_PAPER, F)) / (2 * h)
-    fd_tau = [(residual(u, TAU_PAPER + h * e, F) - residual(u, TAU_PAPER - h * e, F)) / (2 * h) for e in jnp.eye(2)]
-    fd_F = [(residual(u, TAU_PAPER, F + h * e) - residual(u, TAU_PAPER, F - h * e)) / (2 * h) for e in jnp.eye(2)]
-    np.testing.assert_allclose(float(d_u), float(fd_u), rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(d_tau), np.asarray(fd_tau), rtol=1e-6)
-    np.testing.assert_allclose(np.asarray(d_F), np.asarray(fd_F), rtol=1e-6)
+def _cube_root(x, params, config):
+    """A shooting problem with a closed-form root: r(x) = x³ − a − b·s (a `fast`, b
+    `slow`, s a static scale), outputs x² and a·x; x* = (a + b s)^(1/3)."""
+    a, b = params.fast[0], params.slow
+    tip = 0.0 if params.tip is None else params.tip
+    return (x**3 - a - b * config - tip, (x**2, a * x)), jnp.array(True)
+
+
+def _cube_problem(config=2.0, **kwargs):
+    return ShootingProblem(integrate=_cube_root, config=config, newton_config=config, slope_config=config,
+                           root_finder=cf.ShootingSolver().root_finder, max_steps=30, **kwargs)
+
+
+@pytest.mark.parametrize("with_tip", [False, True])
+def test_shooting_core_against_a_closed_form_root(with_tip):
+    """`contforce.numerics.shoot`: the root, its status and its implicit-function
+    derivatives (fast, slow and tip parameters; first and second order) against the
+    closed form x* = (a + 2b + t)^(1/3)."""
+    problem = _cube_problem()
+
+    def solve(a, b, t):
+        tip = jnp.asarray(t) if with_tip else None  # of the residual's shape
+        shot = shoot(problem, ShootingParams(jnp.stack([a]), b, tip), jnp.asarray(1.0))
+        return shot.value, shot.outputs, shooting_result(shot.root_result, shot.ok, shot.value)
+
+    a, b, t = 3.0, 0.7, 0.4 if with_tip else 0.0
+    x, (x2, ax), result = solve(a, b, t)
+    s = a + 2 * b + t
+    assert result == cf.RESULTS.successful
+    np.testing.assert_allclose([float(x), float(x2), float(ax)], [s ** (1 / 3), s ** (2 / 3), a * s ** (1 / 3)],
+                               rtol=1e-12)
+    d = s ** (-2 / 3) / 3  # dx*/ds
+    grads = jax.grad(lambda a, b, t: solve(a, b, t)[0], argnums=(0, 1, 2))(a, b, t)
+    np.testing.assert_allclose(np.asarray(grads), [d, 2 * d, d if with_tip else 0.0], rtol=1e-10)
+    # an output's derivative: d(a x*)/da = x* + a dx*/da
+    g = jax.jacfwd(lambda a: solve(a, b, t)[1][1])(a)
+    np.testing.assert_allclose(float(g), s ** (1 / 3) + a * d, rtol=1e-10)
+    # second order, reverse over forward: d²x*/da² = −(2/9) s^(−5/3)
+    g2 = jax.grad(jax.jacfwd(lambda a: solve(a, b, t)[0]))(a)
+    np.testing.assert_allclose(float(g2), -2 / 9 * s ** (-5 / 3), rtol=1e-8)
+
+
+def test_shooting_core_reports_no_convergence_and_retries():
+    """One Newton step cannot reach the root: `newton_max_steps_reached`, never a
+    silent value; a `retry_finder` retries once from the same guess (its steps counted
+    with the first attempt's)."""
+    params = ShootingParams(jnp.array([3.0]), 0.7)
+    one_step = _cube_problem()._replace(max_steps=1)
+    shot = shoot(one_step, params, jnp.asarray(1.0))
+    assert shooting_result(shot.root_result, shot.ok, shot.value) == cf.RESULTS.newton_max_steps_reached
+    assert int(shot.num_steps) == 1
+    retried = one_step._replace(retry_finder=cf.ShootingSolver().root_finder)
+    shot = shoot(retried, params, jnp.asarray(1.0))
+    assert int(shot.num_steps) == 2  # the retry ran, once
+    # and with room to converge, the root is the closed form's
+    shot = shoot(_cube_problem(), params, jnp.asarray(1.0))
+    assert shooting_result(shot.root_result, shot.ok, shot.value) == cf.RESULTS.successful
+    np.testing.assert_allclose(float(shot.value), 4.4 ** (1 / 3), rtol=1e-12)

@@ -208,7 +208,7 @@ def test_contforce_sweep_on_the_so3_model(tmp_path, run_cli):
 
     from contforce.apps import ModelEntry, register_model
     from contforce.apps.commands.sweep import parse_config
-    from contforce.apps.commands.sweep._run import Prepared
+    from contforce.apps.commands.sweep import Prepared
 
     register_model(ModelEntry(name="linear-so3-test", build=lambda keys: SO3_MODEL))
     cfg = tmp_path / "so3.toml"

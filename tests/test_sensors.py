@@ -13,10 +13,10 @@ import optimistix as optx
 import pytest
 
 import contforce as cf
+from helpers import PAPER_ROBOT as ROBOT, central_difference
 
 pytestmark = pytest.mark.xdist_group("sensors")  # one worker: the tests share compilations
 
-ROBOT = cf.PlanarTendonRobot()
 TAU = jnp.array([12e-3, 6e-3])
 F = jnp.array([0.01, -0.02])
 SIG = jnp.array([1e-4, 1e-4, math.radians(0.1), 1e-4, 1e-4])
@@ -45,11 +45,8 @@ def test_worst_sigma_and_directions_match_numpy():
 
 def test_sensitivities_match_finite_differences():
     sens = cf.bound_sensitivities(ROBOT, TAU, F, SIG)
-    f = lambda s: float(cf.worst_force_sigma(ROBOT, TAU, F, s))
-    for i in range(5):
-        h = 1e-6 * float(SIG[i])
-        fd = (f(SIG.at[i].add(h)) - f(SIG.at[i].add(-h))) / (2 * h)
-        assert float(sens.gradient[i]) == pytest.approx(fd, rel=1e-5)
+    fd = central_difference(lambda s: cf.worst_force_sigma(ROBOT, TAU, F, jnp.asarray(s)), SIG, 1e-6 * np.asarray(SIG))
+    np.testing.assert_allclose(np.asarray(sens.gradient), fd, rtol=1e-5)
     assert float(jnp.sum(sens.elasticity)) == pytest.approx(1.0, abs=1e-9)  # homogeneous of degree 1
 
 

@@ -320,22 +320,30 @@ def test_envelope_converges():
     assert int(jnp.max(sol.num_steps)) <= 8
 
 
-def test_a_solve_that_cannot_converge_reports_it(monkeypatch):
-    from contforce.spatial import _solve
+#: Every trace of `CountingRungeKutta.step` (a Python side effect of tracing).
+TRACES = []
 
-    traces = []
-    original = _solve.solve
-    monkeypatch.setattr(_solve, "solve", lambda *a, **k: traces.append(1) or original(*a, **k))
-    robot = SpatialTendonRobot(solver=SpatialSolver(max_newton_steps=1))
+
+class CountingRungeKutta(cf.numerics.AbstractExplicitRungeKutta):
+    """The looped Tsit5 step, counting its traces."""
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        TRACES.append(1)
+        return cf.LoopedRungeKutta.step(self, terms, t0, t1, y0, args, solver_state, made_jump)
+
+
+def test_a_solve_that_cannot_converge_reports_it():
+    # a solver configuration that no other test compiles: the first call traces
+    robot = SpatialTendonRobot(solver=SpatialSolver(ode_solver=CountingRungeKutta(), max_newton_steps=1))
     sol = solve(robot, [3.0, 0, 0, 0], [0, 0.1, 0], np.zeros(3))
     assert sol.result == cf.RESULTS.newton_max_steps_reached
     assert bool(jnp.all(jnp.isnan(sol.position)))
-    traced = len(traces)
-    assert traced == 1  # a solver configuration that no other test compiles
+    traced = len(TRACES)
+    assert traced > 0
     with pytest.raises(eqx.EquinoxRuntimeError, match="max_newton_steps|Newton"):
         robot.tip_pose(jnp.array([3.0, 0, 0, 0]), jnp.array([0, 0.1, 0]), jnp.zeros(3))
     # the eager throw=True call ran the throw=False program: no trace of its own
-    assert len(traces) == traced
+    assert len(TRACES) == traced
 
 
 @pytest.mark.parametrize("kwargs, match", [

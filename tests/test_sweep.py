@@ -1,7 +1,8 @@
-"""`contforce sweep` and `contforce estimate`, run as a user would. Three end-to-end
-checks start the real console script in subprocesses (the default sweep, a job array
-with a part killed with SIGKILL, two `--distributed` processes); everything else calls `contforce.apps.cli.main` in-process, which is
-the same code path without a new interpreter and a new compilation."""
+"""`contforce sweep`, run as a user would. Three end-to-end checks start the real
+console script in subprocesses (the default sweep, a job array with a part killed
+with SIGKILL, two `--distributed` processes); everything else calls
+`contforce.apps.cli.main` in-process, which is the same code path without a new
+interpreter and a new compilation."""
 
 import csv
 import glob
@@ -72,7 +73,7 @@ def test_grid_config_expands_into_configurations(tmp_path, run_cli):
     # configuration and seed (the same trial function and metrics, one device here).
     import contforce as cf
     from contforce.apps.commands.sweep import parse_config
-    from contforce.apps.commands.sweep._run import Prepared
+    from contforce.apps.commands.sweep import Prepared
 
     for row, item in zip(rows, Prepared(parse_config(GRID)).items):
         m = cf.monte_carlo(cf.PlanarTendonRobot(), item["scenario"], item["filter"], item["Q"], num_trials=8,
@@ -422,101 +423,3 @@ def test_two_processes_write_what_one_process_writes(tmp_path, run_cli, subproce
     a, b = (xr.open_zarr(d / "results.zarr") for d in (one, two))
     for name in ("F_est", "F_cov", "ok", "F_true"):
         np.testing.assert_array_equal(a[name].values, b[name].values)
-
-
-def _write_log(path, rows, header="t,x,y,theta,tau1,tau2"):
-    path.write_text(header + "\n" + "".join(",".join(map(str, r)) + "\n" for r in rows))
-
-
-@pytest.fixture(scope="module")
-def simulated_log(tmp_path_factory):
-    """A log of paper test 2 with the 100-average sensor (what an experimenter records)."""
-    import jax
-    import jax.numpy as jnp
-
-    import contforce as cf
-
-    robot = cf.PlanarTendonRobot()
-    scenario = cf.paper_test2()
-    z_true, _ = cf.true_measurements(robot, scenario)
-    Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
-    z = np.asarray(cf.simulate_measurements(jax.random.PRNGKey(7), z_true, jnp.asarray(Q), 100))
-    path = tmp_path_factory.mktemp("log") / "log.csv"
-    _write_log(path, [[round(0.05 * i, 2), *r.tolist()] for i, r in enumerate(z)])
-    # the same filter in Python, as the oracle
-    steps = cf.run_filter(cf.RecursiveEKF(jnp.asarray(Q / 100), jnp.eye(2) * 0.5e-3**2, jnp.eye(2) * 2e-3**2),
-                          robot, jnp.asarray(z))
-    return path, np.asarray(steps.F_mean), np.asarray(steps.F_cov)
-
-
-def test_estimate_from_a_log(tmp_path, run_cli, simulated_log):
-    log, F_mean, F_cov = simulated_log
-    cfg = tmp_path / "est.toml"
-    cfg.write_text("[estimate]\naverage = 100\nfilter = 'paper'\n")
-    out = tmp_path / "est"
-    status, _, err = run_cli("estimate", log, "--out", out, "--filter", "recursive", "--config", cfg)
-    assert status == 0, err
-    rows = read_summary(out / "estimates.csv")
-    assert len(rows) == 100 and rows[3]["t"] == "0.15"
-    est = np.array([[float(r["Fx"]), float(r["Fy"])] for r in rows])
-    np.testing.assert_allclose(est, F_mean, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose([float(r["var_Fy"]) for r in rows], F_cov[:, 1, 1], rtol=1e-9)
-    assert all(r["ok"] == "1" for r in rows)
-    # test 2 with the better sensor: the final estimate is near the true 100 mN per axis
-    assert np.all(np.abs(est[-1] - 0.1) < 0.03)
-    assert (out / "estimates.png").read_bytes()[:4] == b"\x89PNG"
-
-
-BAD_LOGS = [
-    ("t,x,y,theta,tau1", [[0, 1, 2, 3, 4]], "tau2"),
-    ("t,x,y,theta,tau1,tau2", [[0, 0.2, 0.1, 0.5, 0.01, 0.005], [1, 0.2, "abc", 0.5, 0.01, 0.005]],
-     "line 3, column 'y'"),
-    ("t,x,y,theta,tau1,tau2", [[0, 0.2, 0.1, 0.5, 0.01, 0.005], [1, "nan", 0.1, 0.5, 0.01, 0.005]],
-     "line 3, column 'x'"),
-    ("t,x,y,theta,tau1,tau2", [[0, 0.2, 0.1, 0.5, 0.01, 0.005], [1, 0.2, 0.1, 0.5, 0.01, 0.005],
-                               [0.5, 0.2, 0.1, 0.5, 0.01, 0.005]], "line 4"),
-    ("t,x,y,theta,tau1,tau2", [], "no data rows"),
-]
-
-
-@pytest.mark.parametrize("header, rows, message", BAD_LOGS)
-def test_bad_logs_are_reported_with_the_line(tmp_path, run_cli, header, rows, message):
-    log = tmp_path / "bad.csv"
-    _write_log(log, rows, header)
-    status, _, err = run_cli("estimate", log, "--out", tmp_path / "o")
-    assert status == 2
-    assert message in err and err.count("\n") == 1, err
-    assert not (tmp_path / "o").exists()
-
-
-def test_estimate_bad_filter_name(tmp_path, run_cli, simulated_log):
-    status, _, err = run_cli("estimate", simulated_log[0], "--out", tmp_path / "o", "--filter", "kalman")
-    assert status == 2 and "--filter" in err and "kalman" in err
-
-
-SPATIAL_HEADER = "t,x,y,z,qw,qx,qy,qz,T1,T2,T3,T4"
-SPATIAL_ROW = [0.0, 0.05, 0.01, 0.23, 0.98, 0.0, 0.19899748742132398, 0.0, 1.0, 0.5, 0.2, 0.5]
-
-
-@pytest.mark.parametrize("rows, header, message", [
-    ([SPATIAL_ROW, [1.0, *SPATIAL_ROW[1:4], 0.9, *SPATIAL_ROW[5:]]], SPATIAL_HEADER,
-     "line 3: (qw, qx, qy, qz) is not a unit quaternion: its norm is 0.92"),
-    ([SPATIAL_ROW], SPATIAL_HEADER.replace(",qz", ""), "missing column(s) 'qz'"),
-    ([SPATIAL_ROW[:-1]], SPATIAL_HEADER.replace(",T4", ""), "missing column(s) 'T4'"),
-    ([[0.0] * 30 + [1.0, 0.3, 0.2, 0.3]], ",".join([f"{a}{k}" for k in range(1, 11) for a in "xyz"][:-1]
-                                                   + ["x11", "T1", "T2", "T3", "T4"]), "missing column(s) 'z10'"),
-])
-def test_a_spatial_log_is_checked_before_any_work(tmp_path, run_cli, rows, header, message):
-    """`contforce estimate` with `[robot] model = "spatial"`: the log's columns are the
-    tip position, the orientation as a unit quaternion (world <- body) and the
-    tensions; a quaternion off the unit sphere or a missing column exits 2 naming
-    the line and column, before any filter runs. With the shape sensor the columns are
-    the discs' points x1, y1, z1 … x10, y10, z10."""
-    cfg = tmp_path / "spatial.toml"
-    shape = header.startswith("x1,")
-    cfg.write_text('[robot]\nmodel = "spatial"\n' + ('sensor = "shape"\n' if shape else ""))
-    log = tmp_path / "bad.csv"
-    _write_log(log, rows, header)
-    status, _, err = run_cli("estimate", log, "--out", tmp_path / "o", "--config", cfg)
-    assert status == 2 and message in err and err.count("\n") == 1, err
-    assert not (tmp_path / "o").exists()

@@ -51,7 +51,7 @@ def _information_from_jacobians(J, C, sigmas):
     form that stays well conditioned as the pose noise R_p goes to zero."""
     k = J.shape[0]
     R_p = jnp.diag(sigmas[:k] ** 2)
-    S = R_p + (J * sigmas[k:] ** 2) @ J.T
+    S = R_p + (J * (sigmas[k:] ** 2)[None]) @ J.T
     return symmetrize(C.T @ psd_solve(S, C))
 
 
@@ -65,12 +65,12 @@ def _bound_from_jacobians(J, C, sigmas):
     forming WᵀW, whose condition is the square of W's (a wrench's forces and moments
     differ in scale by orders of magnitude)."""
     k = J.shape[0]
-    S = jnp.diag(sigmas[:k] ** 2) + (J * sigmas[k:] ** 2) @ J.T
+    S = jnp.diag(sigmas[:k] ** 2) + (J * (sigmas[k:] ** 2)[None]) @ J.T
     W = jax.scipy.linalg.solve_triangular(jnp.linalg.cholesky(symmetrize(S)), C, lower=True)
     d = C.shape[1]
     _, s, vt = jnp.linalg.svd(W, full_matrices=True)
     s2 = jnp.zeros(d, dtype=W.dtype).at[: s.shape[0]].set(s**2)  # fewer rows than d: unobservable directions
-    return symmetrize((vt.T / jnp.maximum(s2, 1e-200)) @ vt)
+    return symmetrize((vt.T / jnp.maximum(s2, 1e-200)[None]) @ vt)
 
 
 def worst_force_sigma_from_jacobians(J, C, sigmas) -> Float[Array, ""]:

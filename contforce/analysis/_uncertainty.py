@@ -62,5 +62,5 @@ def ellipse(
     angle = jnp.where(angle <= -jnp.pi / 2, angle + jnp.pi, angle)
     t = jnp.linspace(0.0, 2 * jnp.pi, num_points)
     circle = jnp.stack([jnp.cos(t), jnp.sin(t)], axis=-1)
-    polyline = jnp.asarray(center, dtype=float) + (circle * semi_axes) @ eigvecs.T
+    polyline = jnp.asarray(center, dtype=float)[None] + (circle * semi_axes[None]) @ eigvecs.T
     return semi_axes, angle, polyline

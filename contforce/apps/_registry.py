@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 
 from ._config import ConfigError, check_type, reject_unknown
+from .filters import ENTRIES
 
 MN, MNM = 1e-3, 1e-3
 
@@ -159,39 +159,22 @@ def sensor_covariance(robot: Mapping, params: Mapping, matrix, model) -> np.ndar
 
 
 def class_default(cls, name: str):
-    """The default of field `name` of an equinox/dataclass filter class."""
+    """The default of field `name` of an equinox/dataclass filter class (or of the
+    constructor argument `name`, where it is a convenience rather than a field)."""
     for f in dataclasses.fields(cls):
         if f.name == name:
             if f.default is not dataclasses.MISSING:
                 return f.default
             if f.default_factory is not dataclasses.MISSING:  # pragma: no cover
                 return f.default_factory()
+    parameter = inspect.signature(cls.__init__).parameters.get(name)
+    if parameter is not None and parameter.default is not inspect.Parameter.empty:
+        return parameter.default
     raise KeyError(f"{cls.__name__} has no default for {name!r}")
 
 
-def _sigma_mN(variance) -> float:
-    """A per-axis variance (N², a scalar default) as a σ in mN, to 12 digits."""
-    return float(f"{math.sqrt(float(variance)) / MN:.12g}")
+FILTERS = tuple(ENTRIES)
 
-
-def _filter_classes() -> dict[str, type]:
-    from contforce import estimation as est
-
-    return {"paper": est.PaperEKF, "recursive": est.RecursiveEKF, "iterated": est.IteratedEKF,
-            "unscented": est.UnscentedKF, "window": est.SlidingWindowMAP, "adaptive": est.AdaptiveWindowMAP}
-
-
-FILTERS = ("paper", "recursive", "iterated", "unscented", "window", "adaptive")
-
-#: The case keys whose default is the filter class's own: key -> {filter: (field, from field to key)}.
-_CLASS_DEFAULTS = {
-    "prior_force_sigma_mN": {f: ("P_F0", _sigma_mN) for f in FILTERS if f != "paper"},
-    "iterations": {"iterated": ("iterations", int), "window": ("iterations", int), "adaptive": ("iterations", int)},
-    "window": {"window": ("window", int), "adaptive": ("max_window", int)},
-    "jump_window": {"recursive": ("jump_window", int)},
-    "jump_threshold": {"recursive": ("jump_threshold", float)},
-    "change_threshold": {"adaptive": ("threshold", float)},
-}
 
 #: The filter keys of a case: type, default (None: the filter class's own, or unused by
 #: this filter), meaning.
@@ -212,11 +195,12 @@ FILTER_KEYS: dict[str, tuple[type, Any, str]] = {
 def fill_filter_defaults(params: dict) -> dict:
     """Fill the filter keys left None with the named filter class's defaults (None
     where the filter has no such field)."""
-    cls = _filter_classes()[params["filter"]]
-    for key, per_filter in _CLASS_DEFAULTS.items():
-        if params.get(key) is None and params["filter"] in per_filter:
-            field, convert = per_filter[params["filter"]]
-            params[key] = convert(class_default(cls, field))
+    from contforce import estimation as est
+
+    entry = ENTRIES[params["filter"]]
+    for key, (field, convert, *owner) in entry.defaults.items():
+        if params.get(key) is None:
+            params[key] = convert(class_default(getattr(est, owner[0]) if owner else entry.cls(), field))
     return params
 
 
@@ -225,23 +209,4 @@ def build_filter(params: Mapping, Q_filter: np.ndarray, model, Sigma_F=None):
     `Q_filter`, sized for `model`; `Sigma_F` (N², d×d) overrides `Sigma_F_mN2`."""
     import jax.numpy as jnp
 
-    p = params
-    cls = _filter_classes()[p["filter"]]
-    n, d = model.num_actuators, model.load_dim
-    Q = jnp.asarray(Q_filter)
-    if p["filter"] == "paper":
-        S = jnp.asarray(Sigma_F) if Sigma_F is not None else jnp.eye(d) * p["Sigma_F_mN2"] * MN**2
-        return cls(Q, S)
-    P_F0 = jnp.eye(d) * (p["prior_force_sigma_mN"] * MN) ** 2
-    if p["filter"] == "window":
-        return cls(Q, window=p["window"], P_F0=P_F0, iterations=p["iterations"], relinearize=p.get("relinearize"))
-    if p["filter"] == "adaptive":
-        return cls(Q, max_window=p["window"], threshold=p["change_threshold"], P_F0=P_F0,
-                   iterations=p["iterations"], relinearize=p.get("relinearize"))
-    W_tau = jnp.eye(n) * _process_sigma(p) ** 2
-    W_F = jnp.eye(d) * (p["process_force_sigma_mN"] * MN) ** 2
-    if p["filter"] == "recursive":
-        return cls(Q, W_tau, W_F, P_F0=P_F0, jump_window=p["jump_window"], jump_threshold=p["jump_threshold"])
-    if p["filter"] == "iterated":
-        return cls(Q, W_tau, W_F, P_F0=P_F0, iterations=p["iterations"])
-    return cls(Q, W_tau, W_F, P_F0=P_F0)
+    return ENTRIES[params["filter"]].build(params, jnp.asarray(Q_filter), model, Sigma_F, _process_sigma)

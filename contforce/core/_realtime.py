@@ -6,9 +6,9 @@ import os
 # rod is about twenty), except a while loop whose body's estimated memory traffic is
 # under this backend option (default 1 KiB): that loop is compiled into one kernel.
 # Raised, every loop of a single call qualifies (the rod's integrations, the chord's
-# iterations, the tangent pass): the jitted linearisation of the spatial robot then
-# takes about a third less time. A vmapped batch is slower in one kernel (its loops
-# lose XLA's threads), which is why this is a choice for the process, never a default.
+# iterations, the tangent pass), which speeds up single calls. A vmapped batch is
+# slower in one kernel (its loops lose XLA's threads), which is why this is a choice
+# for the process, never a default.
 _HOIST_KEY = "xla_cpu_small_while_loop_byte_threshold"
 _HOIST_VALUE = "1000000000"
 
@@ -55,8 +55,8 @@ def configure_realtime_cpu(cores: int | None = 1, *, hoist_loops: bool = True) -
       chord's iterations) into one kernel instead of running it kernel by kernel
       (through `XLA_FLAGS`; a value already set there is kept).
 
-    The README measures it (the spatial robot's single linearisation; about a third
-    less time than pinned alone). Batched (vmapped) work is slower in such a process,
+    The benchmarks measure it (the spatial robot's single linearisation). Batched
+    (vmapped) work is slower in such a process,
     on fewer cores and in one-kernel loops: keep Monte Carlo sweeps in another process.
 
     Call it first, before any JAX computation (importing `jax` and `contforce` is

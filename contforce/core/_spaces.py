@@ -141,7 +141,7 @@ class SO2(AbstractSpace):
     def mean(self, points, weights):
         # The plain weighted mean where the points lie within π of each other (the
         # same numbers as a vector space's), else the mean of the unwrapped angles.
-        spread = jnp.max(jnp.abs(points - points[0]))
+        spread = jnp.max(jnp.abs(points - points[0][None]))
         unwrapped = points[0] + weights @ jax.vmap(lambda p: self.residual(p, points[0]))(points)
         return jnp.where(spread <= jnp.pi, weights @ points, unwrapped)
 

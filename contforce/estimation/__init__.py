@@ -9,8 +9,13 @@ from ._base import (
     run_filter as run_filter,
 )
 from ._kalman import (
+    AbstractLineSearch as AbstractLineSearch,
+    BacktrackingLineSearch as BacktrackingLineSearch,
+    FullStep as FullStep,
     GaussianState as GaussianState,
     IteratedEKF as IteratedEKF,
+    JumpStatistics as JumpStatistics,
+    JumpTest as JumpTest,
     RecursiveEKF as RecursiveEKF,
     UnscentedKF as UnscentedKF,
 )
@@ -22,7 +27,10 @@ from ._static import (
     static_load_map as static_load_map,
 )
 from ._window import (
+    AbstractWindowLinearization as AbstractWindowLinearization,
     AdaptiveWindowMAP as AdaptiveWindowMAP,
+    ExactLinearization as ExactLinearization,
+    StoredLinearization as StoredLinearization,
     SlidingWindowMAP as SlidingWindowMAP,
     check_relinearize as check_relinearize,
 )

@@ -42,7 +42,7 @@ class FilterStep(eqx.Module):
     @property
     def ok(self):
         """Whether the step succeeded (a boolean array, batched like the step)."""
-        return jnp.asarray(self.result._value) == RESULTS.successful._value
+        return self.result == RESULTS.successful
 
 
 class AbstractForceFilter(eqx.Module):

@@ -89,7 +89,7 @@ def paper_ekf_update(
     `equinox.filter_jit`, which costs more than the step itself. In a real-time loop,
     jit the unchecked step once with everything but the measurement closed over,
     `step = jax.jit(lambda z, F: paper_ekf_step(robot, z, F, Q, Sigma_F)[:2])`, or a
-    filter's `step` (`PaperEKF`); see `benchmarks/bench_latency.py`.
+    filter's `step` (`PaperEKF`).
     """
     check_model(robot, "robot")
     space = robot.measurement_space

@@ -95,34 +95,60 @@ def static_load_map(model, zs: Float[Array, "N m"], Q: Float[Array, "mt mt"], *,
     check_covariance("static_load_map: Q", Q, space.dim)
     P_F0, F0 = as_matrix(P_F0, d), as_vector(F0, d)
     check_covariance("static_load_map: P_F0", P_F0, d)
-    N, k = zs.shape[0], n + d
-    L_Q = jnp.linalg.cholesky(symmetrize(jnp.asarray(Q, dtype=float)))
+    k = n + d
     L_P = jnp.linalg.cholesky(symmetrize(P_F0))
-    prior_info = jnp.zeros((k, k)).at[n:, n:].set(jsl.cho_solve((L_P, True), jnp.eye(d)))
+    problem = _MapProblem(model, zs, jnp.linalg.cholesky(symmetrize(jnp.asarray(Q, dtype=float))), L_P,
+                          jnp.zeros((k, k)).at[n:, n:].set(jsl.cho_solve((L_P, True), jnp.eye(d))), F0)
+    best, result = _levenberg_marquardt(problem, int(max_iterations), tolerance)
+    return _estimate(problem, best, result)
 
-    def whiten(L, r):
-        return jsl.solve_triangular(L, r, lower=True)
 
-    def evaluate(x):
-        """The cost, whitened residuals, information and gradient at x."""
-        tau, F = x[:n], x[n:]
-        lin = model.linearize(tau, F)
-        h = model.measurement(lin.value, tau)
-        r = whiten(L_Q, jax.vmap(lambda z: model.residual(z, h))(zs).T).T  # (N, mt)
-        A = whiten(L_Q, model.measurement_jacobian(lin.J, lin.C))
-        r_p = whiten(L_P, F - F0)
-        info = symmetrize(N * A.T @ A + prior_info)
-        grad = A.T @ jnp.sum(r, axis=0) - jnp.concatenate([jnp.zeros(n), jsl.cho_solve((L_P, True), F - F0)])
-        cost = 0.5 * (jnp.sum(r**2) + jnp.sum(r_p**2))
-        result = with_finite_check(lin.result, cost, info, grad)
-        return _Point(x, cost, r, r_p, info, grad), result
+class _MapProblem(eqx.Module):
+    """The static-load MAP's data: the model, the N measurements, the Cholesky
+    factors of Q and of the load prior, the prior's information on x = [τ, F] and
+    its mean."""
 
-    def gauss_newton_step(point, damping):
-        scaled = point.info + damping * jnp.diag(jnp.diag(point.info))
-        return jsl.cho_solve((jnp.linalg.cholesky(scaled), True), point.grad)
+    model: object
+    zs: Float[Array, "N m"]
+    L_Q: Float[Array, "mt mt"]
+    L_P: Float[Array, "d d"]
+    prior_info: Float[Array, "k k"]
+    F0: Float[Array, " d"]
+
+
+def _whiten(L, r):
+    return jsl.solve_triangular(L, r, lower=True)
+
+
+def _evaluate(p: _MapProblem, x):
+    """The cost, whitened residuals, information and gradient at x = [τ, F] (one
+    model linearisation)."""
+    model, n = p.model, p.model.num_actuators
+    tau, F = x[:n], x[n:]
+    lin = model.linearize(tau, F)
+    h = model.measurement(lin.value, tau)
+    r = _whiten(p.L_Q, jax.vmap(lambda z: model.residual(z, h))(p.zs).T).T  # (N, mt)
+    A = _whiten(p.L_Q, model.measurement_jacobian(lin.J, lin.C))
+    r_p = _whiten(p.L_P, F - p.F0)
+    info = symmetrize(p.zs.shape[0] * A.T @ A + p.prior_info)
+    grad = A.T @ jnp.sum(r, axis=0) - jnp.concatenate([jnp.zeros(n), jsl.cho_solve((p.L_P, True), F - p.F0)])
+    cost = 0.5 * (jnp.sum(r**2) + jnp.sum(r_p**2))
+    result = with_finite_check(lin.result, cost, info, grad)
+    return _Point(x, cost, r, r_p, info, grad), result
+
+
+def _gauss_newton_step(point, damping):
+    scaled = point.info + damping * jnp.diag(jnp.diag(point.info))
+    return jsl.cho_solve((jnp.linalg.cholesky(scaled), True), point.grad)
+
+
+def _levenberg_marquardt(p: _MapProblem, max_iterations: int, tolerance: float):
+    """The damped Gauss–Newton loop of `static_load_map`: `(best point, result)`."""
+    model = p.model
+    n, d, N, mt = model.num_actuators, model.load_dim, p.zs.shape[0], model.measurement_space.dim
 
     def small(point):
-        step = gauss_newton_step(point, 0.0)
+        step = _gauss_newton_step(point, 0.0)
         return step @ point.info @ step < tolerance
 
     def cond(carry):
@@ -131,8 +157,8 @@ def static_load_map(model, zs: Float[Array, "N m"], Q: Float[Array, "mt mt"], *,
 
     def body(carry):
         i, best, damping, result, _ = carry
-        trial_x = jnp.where(i == 0, best.x, best.x + gauss_newton_step(best, damping))
-        trial, trial_result = evaluate(trial_x)
+        trial_x = jnp.where(i == 0, best.x, best.x + _gauss_newton_step(best, damping))
+        trial, trial_result = _evaluate(p, trial_x)
         accept = (trial_result == RESULTS.successful) & ((i == 0) | (trial.cost < best.cost))
         best = jax.tree_util.tree_map(lambda a, b: jnp.where(accept, a, b), trial, best)
         result = RESULTS.where(i == 0, trial_result, result)
@@ -140,20 +166,25 @@ def static_load_map(model, zs: Float[Array, "N m"], Q: Float[Array, "mt mt"], *,
         failed = result != RESULTS.successful
         return i + 1, best, damping, result, failed | small(best)
 
-    taus = jax.vmap(lambda z: model.split_measurement(z)[1])(zs)
-    x0 = jnp.concatenate([jnp.mean(taus, axis=0), F0])
-    mt = space.dim
-    blank = _Point(x0, jnp.inf, jnp.zeros((N, mt)), jnp.zeros(d), jnp.eye(k), jnp.zeros(k))
+    taus = jax.vmap(lambda z: model.split_measurement(z)[1])(p.zs)
+    x0 = jnp.concatenate([jnp.mean(taus, axis=0), p.F0])
+    blank = _Point(x0, jnp.inf, jnp.zeros((N, mt)), jnp.zeros(d), jnp.eye(n + d), jnp.zeros(n + d))
     init = (jnp.array(0), blank, jnp.asarray(1e-3), RESULTS.successful, jnp.array(False))
     _, best, _, result, _ = jax.lax.while_loop(cond, body, init)
-    result = RESULTS.where((result == RESULTS.successful) & ~small(best), RESULTS.map_failed, result)
+    return best, RESULTS.where((result == RESULTS.successful) & ~small(best), RESULTS.map_failed, result)
+
+
+def _estimate(p: _MapProblem, best, result) -> StaticLoadEstimate:
+    """The estimate at the best point: its Laplace covariance and evidence."""
+    n, d, N, mt = p.model.num_actuators, p.model.load_dim, p.zs.shape[0], p.model.measurement_space.dim
+    k = n + d
     L_I = jnp.linalg.cholesky(best.info)
     cov = symmetrize(jsl.cho_solve((L_I, True), jnp.eye(k)))
     chi2 = jnp.sum(best.r**2)
     log2pi = jnp.log(2 * jnp.pi)
     logdet = lambda L: 2 * jnp.sum(jnp.log(jnp.diag(L)))  # noqa: E731
-    log_evidence = (-0.5 * chi2 - 0.5 * jnp.sum(best.r_p**2) - 0.5 * N * (mt * log2pi + logdet(L_Q))
-                    - 0.5 * (d * log2pi + logdet(L_P)) + 0.5 * k * log2pi - 0.5 * logdet(L_I))
+    log_evidence = (-0.5 * chi2 - 0.5 * jnp.sum(best.r_p**2) - 0.5 * N * (mt * log2pi + logdet(p.L_Q))
+                    - 0.5 * (d * log2pi + logdet(p.L_P)) + 0.5 * k * log2pi - 0.5 * logdet(L_I))
     x = best.x
     result = with_finite_check(result, x, cov, log_evidence)
     return StaticLoadEstimate(x[n:], cov[n:, n:], x[:n], cov[:n, :n], log_evidence, chi2, result)

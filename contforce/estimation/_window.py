@@ -4,6 +4,8 @@ complement), with a fixed or a change-point-adaptive window."""
 
 from __future__ import annotations
 
+import abc
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -42,6 +44,94 @@ class WindowState(eqx.Module):
     cache: LinearizationCache | None = None
 
 
+class _WindowProblem(eqx.Module):
+    """The data of one window's MAP problem: the buffered measurements `zs` and which
+    are `valid`, the window's weights `w` (1 inside, 0 outside), the inverse
+    measurement covariance and the load prior's information and mean."""
+
+    model: object
+    zs: Float[Array, "K m"]
+    valid: Bool[Array, " K"]
+    w: Float[Array, " K"]
+    Q_inv: Float[Array, "mt mt"]
+    prior_info: Float[Array, "d d"]
+    F0: Float[Array, " d"]
+
+
+class AbstractWindowLinearization(eqx.Module):
+    """How a window filter linearises its window at each Gauss–Newton iteration (a
+    strategy)."""
+
+    @abc.abstractmethod
+    def empty_cache(self, model, K: int):
+        """The stored linearisations of an empty buffer of K steps (None if none are
+        stored)."""
+
+    @abc.abstractmethod
+    def terms(self, problem: _WindowProblem, taus, F, cache):
+        """The window's Schur-complement terms at `(taus, F)`: `(terms, weights,
+        cache)`, the weights being the window's, less any step without a usable
+        linearisation."""
+
+    @abc.abstractmethod
+    def check(self, name: str, K: int) -> None:
+        """Raise a `ValueError` naming `name` if the strategy does not fit a window of
+        K steps."""
+
+
+class ExactLinearization(AbstractWindowLinearization):
+    """Every iteration linearises every buffered step at the current estimates (exact
+    Gauss–Newton: `window × iterations` model linearisations per measurement)."""
+
+    def empty_cache(self, model, K):
+        return None
+
+    def check(self, name, K):
+        pass
+
+    def terms(self, problem, taus, F, cache):
+        return _window_terms(problem.model, problem.zs, taus, F, problem.valid, problem.Q_inv), problem.w, cache
+
+
+class StoredLinearization(AbstractWindowLinearization):
+    r"""Each buffered step keeps the linearisation it was last given and enters as its
+    first-order model about that point, $r_t \approx (z_t \ominus h(\bar x_t)) -
+    A_t (x_t - \bar x_t)$; each iteration linearises only the newest measurement and
+    the `relinearize` = k steps of the window whose model has moved the most,
+    $|A_t (x_t - \bar x_t)|^2_{Q^{-1}}$ (the relinearisation rule of incremental
+    smoothers such as iSAM2): `(k + 1) × iterations` linearisations per measurement.
+    It differs from the exact method by second-order terms in how far the estimate
+    has moved since each step was linearised; with k = window − 1 it is the exact
+    method. A step whose model solve failed (or, after a restart, every stored step)
+    leaves the window until it is linearised again."""
+
+    relinearize: int = eqx.field(static=True)
+
+    def empty_cache(self, model, K):
+        mt = model.measurement_space.dim
+        k = model.num_actuators + model.load_dim
+        return LinearizationCache(jnp.zeros((K, k)), jnp.zeros((K, mt)), jnp.zeros((K, mt, k)),
+                                  jnp.zeros(K, dtype=bool))
+
+    def terms(self, problem, taus, F, cache):
+        p = problem
+        cache, result = _relinearize(p.model, p.zs, taus, F, p.valid, p.w, cache, self.relinearize, p.Q_inv)
+        terms = _cached_terms(p.model, taus, F, p.valid, cache, result, p.Q_inv)
+        return terms, jnp.where(cache.ok, p.w, 0.0), cache
+
+    def check(self, name, K):
+        check_relinearize(name, self.relinearize, K)
+
+
+def _linearization(relinearize, linearization) -> AbstractWindowLinearization:
+    """The strategy of the `relinearize` convenience (None: exact; k: stored)."""
+    if linearization is not None:
+        if relinearize is not None:
+            raise ValueError("give linearization or relinearize, not both")
+        return linearization
+    return ExactLinearization() if relinearize is None else StoredLinearization(int(relinearize))
+
+
 class SlidingWindowMAP(AbstractForceFilter):
     r"""Sliding-window MAP: the force that best explains the last `window`
     measurements, assuming it is constant over the window, with each step's τ_t an
@@ -76,24 +166,9 @@ class SlidingWindowMAP(AbstractForceFilter):
     solution. If a model solve fails, the step is counted as a failure and the
     estimate restarts from the prior mean.
 
-    `relinearize` (default None) chooses how the window is linearised. None: every
-    iteration linearises every buffered step at the current estimates (exact
-    Gauss–Newton; `window × iterations` model linearisations per measurement). An
-    integer k: each buffered step keeps the linearisation it was last given, and
-    enters as its first-order model about that point,
-    $r_t \approx (z_t \ominus h(\bar x_t)) - A_t (x_t - \bar x_t)$; each iteration
-    linearises only the new measurement and the k steps of the window whose model has
-    moved the most, $|A_t (x_t - \bar x_t)|^2_{Q^{-1}}$ (the whitened change of its
-    prediction since it was linearised; the relinearisation rule of incremental
-    smoothers such as iSAM2), `(k + 1) × iterations` linearisations per measurement.
-    With a slow robot model (the spatial rod, milliseconds per linearisation) this is
-    what makes a long window affordable. It differs from the exact method by
-    second-order terms in how far the estimate has moved since each step was
-    linearised (the tests measure a few hundredths of the posterior σ at most on a
-    strongly nonlinear model; on the paper cases k = 3 with the default 2 iterations
-    gives the exact method's errors); with k = window − 1 it is the exact method. A
-    step whose model solve failed (or, after a restart, every stored step) leaves the
-    window until it is linearised again.
+    `linearization` chooses how the window is linearised: `ExactLinearization()`
+    (the default) or `StoredLinearization(k)`, the fast variant for a slow robot
+    model (the spatial rod); `relinearize=k` is a convenience for the latter.
     """
 
     Q: Float[Array, "m m"]
@@ -101,13 +176,23 @@ class SlidingWindowMAP(AbstractForceFilter):
     P_F0: Float[Array, "d d"] | float = 0.2**2
     F0: Float[Array, " d"] | float = 0.0
     iterations: int = eqx.field(static=True, default=2)
-    relinearize: int | None = eqx.field(static=True, default=None)
+    linearization: AbstractWindowLinearization = ExactLinearization()
+
+    def __init__(self, Q, window: int = 50, P_F0=0.2**2, F0=0.0, iterations: int = 2,
+                 relinearize: int | None = None, *, linearization: AbstractWindowLinearization | None = None):
+        self.Q, self.window, self.P_F0, self.F0, self.iterations = Q, window, P_F0, F0, iterations
+        self.linearization = _linearization(relinearize, linearization)
 
     def __check_init__(self):
         if self.window < 1 or self.iterations < 1:
             raise ValueError(
                 f"SlidingWindowMAP: window and iterations must be >= 1, got {self.window}, {self.iterations}")
-        check_relinearize("SlidingWindowMAP", self.relinearize, self.window)
+        self.linearization.check("SlidingWindowMAP", self.window)
+
+    @property
+    def relinearize(self) -> int | None:
+        """The stored linearisation's k (None for the exact one)."""
+        return getattr(self.linearization, "relinearize", None)
 
     def init(self, model, z0):
         K, n = self.window, model.num_actuators
@@ -116,16 +201,16 @@ class SlidingWindowMAP(AbstractForceFilter):
             jnp.zeros((K, n)),
             jnp.zeros(K, dtype=bool),
             as_vector(self.F0, model.load_dim),
-            _empty_cache(model, K, self.relinearize),
+            self.linearization.empty_cache(model, K),
         )
 
     def step(self, model, state, z):
         d = model.load_dim
         zs, taus, valid, cache = _push(model, state, z)
-        w = valid.astype(float)
-        F, taus, result, _, S, cache = _window_gauss_newton(
-            model, zs, taus, state.F, valid, w, self.Q, as_matrix(self.P_F0, d), as_vector(self.F0, d),
-            self.iterations, update_last=True, cache=cache, relinearize=self.relinearize)
+        problem = _problem(model, zs, valid, valid.astype(float), self.Q, as_matrix(self.P_F0, d),
+                           as_vector(self.F0, d))
+        F, taus, result, _, S, cache = _window_gauss_newton(problem, self.linearization, taus, state.F, cache,
+                                                            self.iterations, update_last=True)
         cov = information_inverse(S)
         result = with_finite_check(result, F, cov)
         ok = result == RESULTS.successful
@@ -142,44 +227,31 @@ def check_relinearize(name, k, K):
                          f"(the window less its newest step), got {k}")
 
 
-def _empty_cache(model, K, relinearize):
-    if relinearize is None:
-        return None
-    mt = model.measurement_space.dim
-    k = model.num_actuators + model.load_dim
-    return LinearizationCache(jnp.zeros((K, k)), jnp.zeros((K, mt)), jnp.zeros((K, mt, k)), jnp.zeros(K, dtype=bool))
+def _problem(model, zs, valid, w, Q, P_F0, F0) -> _WindowProblem:
+    Q_inv = psd_solve(Q, jnp.eye(Q.shape[0]))
+    prior_info = psd_solve(P_F0, jnp.eye(P_F0.shape[0]))
+    return _WindowProblem(model, zs, valid, w, Q_inv, prior_info, F0)
 
 
-def _window_gauss_newton(model, zs, taus, F, valid, w, Q, P_F0, F0, iterations, *, update_last,
-                         cache=None, relinearize=None):
+def _window_gauss_newton(problem: _WindowProblem, linearization: AbstractWindowLinearization, taus, F, cache,
+                         iterations: int, *, update_last: bool):
     """`iterations` Gauss–Newton linearisations of a window's MAP problem (each τ_t
     eliminated by its Schur complement), in one `lax.scan` (one traced linearisation of
-    the buffer). The window's steps are weighted by `w` (1 inside, 0 outside); every
-    valid step's τ_t follows the force update. With `update_last=False` the last
-    linearisation only evaluates (the adaptive window tests at it). With a `cache`
-    (`relinearize=k`), each iteration linearises only the newest step and the k whose
-    stored models moved most, and takes the others' stored first-order models (a step
-    without a usable one weighs 0).
+    the buffer), linearised as `linearization` says. Every valid step's τ_t follows
+    the force update. With `update_last=False` the last linearisation only evaluates
+    (the adaptive window tests at it).
 
     Returns `(F, taus, result, terms, S, cache)`: the estimates, the status of the
     model solves and updates (a `RESULTS`), the last linearisation's terms and
     information S, and the updated cache."""
-    w_all = valid.astype(float)
-    Q_inv = psd_solve(Q, jnp.eye(Q.shape[0]))
-    prior_info = psd_solve(P_F0, jnp.eye(P_F0.shape[0]))
+    w_all = problem.valid.astype(float)
 
     def iteration(carry, i):
         F, taus, result, cache = carry
-        if cache is None:
-            terms = _window_terms(model, zs, taus, F, valid, Q_inv)
-            w_i = w
-        else:
-            cache, lin_result = _relinearize(model, zs, taus, F, valid, w, cache, relinearize, Q_inv)
-            terms = _cached_terms(model, taus, F, valid, cache, lin_result, Q_inv)
-            w_i = w * cache.ok
-        S = jnp.sum(terms.Lam * w_i[:, None, None], axis=0) + prior_info
+        terms, w_i, cache = linearization.terms(problem, taus, F, cache)
+        S = jnp.sum(terms.Lam * w_i[:, None, None], axis=0) + problem.prior_info
         b = jnp.sum(terms.beta * w_i[:, None], axis=0)
-        dF = psd_solve(S, b - prior_info @ (F - F0))
+        dF = psd_solve(S, b - problem.prior_info @ (F - problem.F0))
         dtau = terms.g - jnp.einsum("kia,a->ki", terms.G, dF)
         update = (i < iterations - 1) | update_last
         step_result = terms.result
@@ -290,7 +362,7 @@ def _terms(model, A, r, valid, result, Q_inv) -> _WindowTerms:
     w = valid.astype(float)
     info = jnp.einsum("kai,ab,kbj->kij", A, Q_inv, A) * w[:, None, None]
     grad = jnp.einsum("kai,ab,kb->ki", A, Q_inv, r) * w[:, None]
-    I_tt = info[:, :n, :n] + (1 - w)[:, None, None] * jnp.eye(n)  # padding: identity
+    I_tt = info[:, :n, :n] + (1 - w)[:, None, None] * jnp.eye(n)[None]  # padding: identity
     I_tF, I_FF = info[:, :n, n:], info[:, n:, n:]
     G = jax.vmap(psd_solve)(I_tt, I_tF)  # I_tt⁻¹ I_τF  (K, n, d)
     g = jax.vmap(psd_solve)(I_tt, grad[:, :n])  # I_tt⁻¹ b_τ  (K, n)
@@ -341,16 +413,13 @@ class AdaptiveWindowMAP(AbstractForceFilter):
 
     `threshold` trades detection against false cuts: each Γ_h of an unchanged 2-D
     force exceeds 16 (the default) with probability e⁻⁸ = 3.4·10⁻⁴; for a 3-D force
-    that probability needs 18.6 (at 16 it is 1.1·10⁻³), which is what the spatial
-    benchmark uses.
+    that probability needs 18.6 (at 16 it is 1.1·10⁻³).
 
     **Arguments:** `Q`; `max_window` (default 100, the paper's run length);
     `threshold` (default 16); `levels` (default 3); `P_F0`, `F0` as in
     `SlidingWindowMAP`; `iterations`, linearisations of the buffer per measurement
-    (default 2: a Gauss–Newton step over the window, then the test); `relinearize`
-    as in `SlidingWindowMAP` (None: the whole buffer each iteration; k: the newest
-    step and the k of the window whose stored models moved most, the others by their
-    stored first-order models).
+    (default 2: a Gauss–Newton step over the window, then the test);
+    `linearization` (or the convenience `relinearize`) as in `SlidingWindowMAP`.
     """
 
     Q: Float[Array, "m m"]
@@ -360,18 +429,30 @@ class AdaptiveWindowMAP(AbstractForceFilter):
     P_F0: Float[Array, "d d"] | float = 0.2**2
     F0: Float[Array, " d"] | float = 0.0
     iterations: int = eqx.field(static=True, default=2)
-    relinearize: int | None = eqx.field(static=True, default=None)
+    linearization: AbstractWindowLinearization = ExactLinearization()
+
+    def __init__(self, Q, max_window: int = 100, threshold: float = 16.0, levels: int = 3, P_F0=0.2**2, F0=0.0,
+                 iterations: int = 2, relinearize: int | None = None, *,
+                 linearization: AbstractWindowLinearization | None = None):
+        self.Q, self.max_window, self.threshold, self.levels = Q, max_window, threshold, levels
+        self.P_F0, self.F0, self.iterations = P_F0, F0, iterations
+        self.linearization = _linearization(relinearize, linearization)
 
     def __check_init__(self):
         if self.max_window < 1 or self.iterations < 1 or self.levels < 0:
             raise ValueError("AdaptiveWindowMAP: max_window and iterations must be >= 1, levels >= 0")
-        check_relinearize("AdaptiveWindowMAP", self.relinearize, self.max_window)
+        self.linearization.check("AdaptiveWindowMAP", self.max_window)
+
+    @property
+    def relinearize(self) -> int | None:
+        """The stored linearisation's k (None for the exact one)."""
+        return getattr(self.linearization, "relinearize", None)
 
     def init(self, model, z0):
         K, n = self.max_window, model.num_actuators
         return AdaptiveWindowState(jnp.zeros((K, z0.shape[0])), jnp.zeros((K, n)),
                                    jnp.zeros(K, dtype=bool), as_vector(self.F0, model.load_dim),
-                                   jnp.array(0), _empty_cache(model, K, self.relinearize))
+                                   jnp.array(0), self.linearization.empty_cache(model, K))
 
     def step(self, model, state, z):
         K, d = self.max_window, model.load_dim
@@ -380,20 +461,20 @@ class AdaptiveWindowMAP(AbstractForceFilter):
         age = jnp.arange(K)[::-1]  # 0 for the newest measurement
         w_all = valid.astype(float)
         w = (valid & (age <= state.length)).astype(float)  # last step's window, grown by one
-        prior_info = psd_solve(P_F0, jnp.eye(d))
-        F, taus, result, terms, _, cache = _window_gauss_newton(
-            model, zs, taus, state.F, valid, w, self.Q, P_F0, F0, self.iterations, update_last=False,
-            cache=cache, relinearize=self.relinearize)
+        problem = _problem(model, zs, valid, w, self.Q, P_F0, F0)
+        prior_info = problem.prior_info
+        F, taus, result, terms, _, cache = _window_gauss_newton(problem, self.linearization, taus, state.F, cache,
+                                                                self.iterations, update_last=False)
         # Every window's estimate, h = 1…K (clipped to the steps seen so far).
         lengths = jnp.minimum(jnp.arange(1, K + 1), jnp.sum(valid))
         Lam_suffix = jnp.cumsum(terms.Lam[::-1] * w_all[::-1, None, None], axis=0)[lengths - 1]
         beta_suffix = jnp.cumsum(terms.beta[::-1] * w_all[::-1, None], axis=0)[lengths - 1]
-        P_h = information_inverse(Lam_suffix + prior_info)
-        F_h = F + jnp.einsum("hij,hj->hi", P_h, beta_suffix - prior_info @ (F - F0))
+        P_h = information_inverse(Lam_suffix + prior_info[None])
+        F_h = F[None] + jnp.einsum("hij,hj->hi", P_h, beta_suffix - (prior_info @ (F - F0))[None])
         # Change-point tests, binary segmentation from the whole buffer.
         j = jnp.array(K - 1)
         for _ in range(self.levels):
-            stat = mahalanobis(P_h - P_h[j] + DIFF_JITTER * jnp.eye(d), F_h - F_h[j])
+            stat = mahalanobis(P_h - P_h[j][None] + DIFF_JITTER * jnp.eye(d)[None], F_h - F_h[j][None])
             stat = jnp.where(lengths < lengths[j], stat, 0.0)
             best = jnp.argmax(stat)
             j = jnp.where(stat[best] > self.threshold, best, j)

@@ -65,9 +65,9 @@ class UnrolledRungeKutta(AbstractExplicitRungeKutta):
     `while_loop` (so that they support implicit stages, SDEs and memory-efficient
     reverse mode). For a small, non-stiff ODE such as the planar rod that loop is
     where almost all of the time goes on a CPU: every stage is a separate kernel
-    launch. Unrolling the stages lets XLA fuse a whole step into a few kernels,
-    which makes one shooting integration about ten times faster, and it keeps
-    forward- and reverse-mode autodiff (through `diffrax.DirectAdjoint`) working.
+    launch. Unrolling the stages lets XLA fuse a whole step into a few kernels, and
+    it keeps forward- and reverse-mode autodiff (through `diffrax.DirectAdjoint`)
+    working.
 
     Dense output is the cubic Hermite interpolant built from the step's end points
     and end slopes (for first-same-as-last tableaus the end slope is the last stage,
@@ -105,9 +105,9 @@ class LoopedRungeKutta(AbstractExplicitRungeKutta):
     """`UnrolledRungeKutta`'s explicit method with its stages in a `lax.fori_loop`
     instead of straight-line code: the vector field is traced and compiled once per
     step instead of once per stage. For a large vector field (the spatial rod: a few
-    hundred operations) this makes the program several times smaller and faster to
-    compile, at the cost of a loop iteration per stage; for a small one (the planar
-    rod) the unrolled form is faster. Arguments: those of `AbstractExplicitRungeKutta`.
+    hundred operations) this makes the program smaller and faster to compile, at the
+    cost of a loop iteration per stage; for a small one (the planar rod) the unrolled
+    form runs faster. Arguments: those of `AbstractExplicitRungeKutta`.
     """
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):

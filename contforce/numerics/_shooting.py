@@ -148,6 +148,9 @@ def _residual_and_slope(x, params, problem: ShootingProblem):
     slope shares its primal with the residual; an approximate one is a second,
     cheaper pass)."""
     if problem.slope_config is problem.newton_config or problem.slope_config == problem.newton_config:
+        if jnp.ndim(x) == 0:  # one tangent: a plain forward pass
+            return jax.jvp(lambda y: _residual(y, params, problem, problem.newton_config), (x,),
+                           (jnp.ones_like(x),))
 
         def residual(y):
             r = _residual(y, params, problem, problem.newton_config)
@@ -232,6 +235,8 @@ def _tangents_at(problem: ShootingProblem, params: ShootingParams, params_dot: S
     outputs_dot))`, `outputs` being `(residual, model outputs)`. Linear in the
     tangents and differentiable again (x comes from `_root`, differentiable by the same
     rule)."""
+    if jnp.ndim(x) == 0:
+        return _scalar_tangents_at(problem, params, params_dot, x)
     fast, slow, tip = params
     fast_dot, slow_dot, tip_dot = params_dot
     with_fast = fast is not None and not _is_zero(fast_dot)
@@ -261,6 +266,26 @@ def _tangents_at(problem: ShootingProblem, params: ShootingParams, params_dot: S
     flat_dot = -r_p / r_x[0, 0] if n == 1 else -jnp.linalg.solve(r_x, r_p)
     out_dot = jax.tree_util.tree_map(lambda yp, yx: yp + yx @ flat_dot, out_p, out_x)
     return (out, ok), (flat_dot.reshape(shape), out_dot)
+
+
+def _scalar_tangents_at(problem: ShootingProblem, params: ShootingParams, params_dot: ShootingParams, x):
+    """`_tangents_at` for a scalar base state, from one integration: forward mode in
+    the parameters of a function whose value already carries the slopes in x (a unit
+    tangent in x), so that every output's derivative in x rides along with its value."""
+    tip, tip_dot = params.tip, params_dot.tip
+    dot = ShootingParams(params_dot.fast, params_dot.slow, None if tip is None else jnp.zeros_like(tip))
+
+    def with_slope(p):
+        out, out_x, ok = jax.jvp(lambda u: problem.integrate(u, p, problem.config), (x,), (jnp.ones_like(x),),
+                                 has_aux=True)
+        return (out, out_x), ok
+
+    (out, out_x), (out_p, _), ok = jax.jvp(with_slope, (params,), (instantiate_zeros(dot, params),), has_aux=True)
+    if tip is not None and not _is_zero(tip_dot):
+        out_p = (out_p[0] - tip_dot, *out_p[1:])
+    x_dot = -out_p[0] / out_x[0]
+    out_dot = jax.tree_util.tree_map(lambda yp, yx: yp + yx * x_dot, out_p, out_x)
+    return (out, ok), (x_dot, out_dot)
 
 
 @ft.partial(jax.custom_jvp, nondiff_argnums=(0,))

@@ -41,8 +41,8 @@ _TERM = dfx.ODETerm(_vector_field)
 def _integrate_segment(ode_solver, steps, state, args, jump):
     """One segment under `fixed_step_solve`, then the curvature jump where its tendon
     ends. Jitted so that its program is traced once and reused by every segment (and
-    its transformations, JVP and batching, are cached the same way): the segments stay
-    separate loops, which XLA runs about 1.5x faster than one loop over segments."""
+    its transformations, JVP and batching, are cached the same way); the segments stay
+    separate loops."""
     state, ok = fixed_step_solve(ode_solver, _TERM, state, args, steps)
     return (*state[:5], state[5] - jump), ok
 

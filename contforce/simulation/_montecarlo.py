@@ -92,8 +92,7 @@ def monte_carlo(
     whatever `batch_size` and `num_trials`. With the default None each call takes
     `batch_size` trials (the last one fewer): trial i's noise still depends only on
     (seed, i), but XLA may round the last bit differently at another batch width.
-    Wider calls are faster on a CPU (paper EKF, test 1: 21,000 trial-steps/s at 32
-    trials per call, 42,000 at 1024). `converge_threshold` (N) for the time-to-converge
+    Wider calls are faster on a CPU. `converge_threshold` (N) for the time-to-converge
     metric.
     """
     if num_trials < 1 or batch_size < 1 or num_average < 1 or (device_batch is not None and device_batch < 1):
@@ -227,7 +226,7 @@ def monte_carlo_rmse(robot, scenario: Scenario, make_filter, sigmas, *, num_tria
     F_true = scenario.F
 
     def one(n):
-        steps = run_filter(filt, robot, jax.vmap(space.retract)(z_true, n * scale))
+        steps = run_filter(filt, robot, jax.vmap(space.retract)(z_true, n * scale[None]))
         return jnp.sum((steps.F_mean[-final_steps:] - F_true[-final_steps:]) ** 2, axis=-1)
 
     return jnp.sqrt(jnp.mean(jax.vmap(one)(normals)))

@@ -67,3 +67,53 @@ def check_loads(robot, tensions, force, moment):
             raise ValueError(f"{name} must be finite, got {arr.tolist()}")
         out.append(x)
     return tensions, out[0], out[1]
+
+
+def cross_section(radius, outer_radius, inner_radius, default_radius):
+    """`(outer radius, inner radius, area, second moment of area)` of a solid rod
+    (`radius`) or a tube (`outer_radius`, `inner_radius`), checked (m, m², m⁴)."""
+    if radius is not None and (outer_radius is not None or inner_radius is not None):
+        raise ValueError(f"{WHERE}: give either radius (a solid rod) or outer_radius and inner_radius (a tube)")
+    if outer_radius is None:
+        outer_radius = default_radius if radius is None else radius
+    inner_radius = 0.0 if inner_radius is None else inner_radius
+    check_scalar("outer_radius" if radius is None else "radius", outer_radius, "m")
+    check_scalar("inner_radius", inner_radius, "m", allow_zero=True)
+    ro, ri = concrete(outer_radius), concrete(inner_radius)
+    if ro is not None and ri is not None and ri >= ro:
+        raise ValueError(f"{WHERE}: inner_radius ({float(ri)}) must be smaller than outer_radius ({float(ro)}) m")
+    ro, ri = jnp.asarray(outer_radius, dtype=float), jnp.asarray(inner_radius, dtype=float)
+    return ro, ri, jnp.pi * (ro**2 - ri**2), jnp.pi * (ro**4 - ri**4) / 4
+
+
+def material(youngs_modulus, shear_modulus, poisson_ratio, default_poisson_ratio):
+    """`(E, G)` (Pa, either None when not given), checked; G from ν when not given."""
+    E = None
+    if youngs_modulus is not None:
+        check_scalar("youngs_modulus", youngs_modulus, "Pa")
+        E = jnp.asarray(youngs_modulus, dtype=float)
+    if shear_modulus is not None and poisson_ratio is not None:
+        raise ValueError(f"{WHERE}: give shear_modulus or poisson_ratio, not both")
+    if shear_modulus is not None:
+        check_scalar("shear_modulus", shear_modulus, "Pa")
+        return E, jnp.asarray(shear_modulus, dtype=float)
+    if E is None:
+        return None, None
+    nu = default_poisson_ratio if poisson_ratio is None else poisson_ratio
+    check_scalar("poisson_ratio", nu, "1")
+    nu_c = concrete(nu)
+    if nu_c is not None and nu_c >= 0.5:
+        raise ValueError(f"{WHERE}: poisson_ratio must lie in (0, 0.5), got {float(nu_c)!r}")
+    return E, E / (2 * (1 + jnp.asarray(nu, dtype=float)))
+
+
+def check_tendons(tendons: tuple):
+    """The tendons, checked: at least one, each a `cf.Tendon`."""
+    from ._tendons import Tendon
+
+    if not tendons:
+        raise ValueError(f"{WHERE}: tendons must not be empty")
+    for k, t in enumerate(tendons):
+        if not isinstance(t, Tendon):
+            raise TypeError(f"{WHERE}: tendons[{k}] must be a cf.Tendon, got {type(t).__name__}")
+    return tendons

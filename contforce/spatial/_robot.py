@@ -15,7 +15,8 @@ from jaxtyping import Array, ArrayLike, Float
 from ..core import AbstractForceModel, Linearization, Prediction, ProductSpace, concrete
 from ..numerics import call_with_throw, inv3
 from ._checks import WHERE as _WHERE, check_loads as _check_loads, check_scalar as _check_scalar
-from ._checks import check_vector as _check_vector, stiffness as _stiffness
+from ._checks import check_tendons, check_vector as _check_vector, cross_section, material
+from ._checks import stiffness as _stiffness
 from ._loads import AbstractLoad, CandidatePointForce, KnownDirection, PointForce, make_load
 from ._rod import RodData
 from ._solve import SpatialRodSolution, pose_jacobians as _pose_jacobians, result_of as _result
@@ -132,41 +133,9 @@ class SpatialTendonRobot(AbstractForceModel):
         self.length = jnp.asarray(length, dtype=float)
         concrete_length = concrete(length)
         # Cross section.
-        if radius is not None and (outer_radius is not None or inner_radius is not None):
-            raise ValueError(f"{_WHERE}: give either radius (a solid rod) or outer_radius and inner_radius (a tube)")
-        if outer_radius is None:
-            outer_radius = DEFAULT_RADIUS if radius is None else radius
-        inner_radius = 0.0 if inner_radius is None else inner_radius
-        _check_scalar("outer_radius" if radius is None else "radius", outer_radius, "m")
-        _check_scalar("inner_radius", inner_radius, "m", allow_zero=True)
-        ro, ri = concrete(outer_radius), concrete(inner_radius)
-        if ro is not None and ri is not None and ri >= ro:
-            raise ValueError(f"{_WHERE}: inner_radius ({float(ri)}) must be smaller than outer_radius ({float(ro)}) m")
-        self.outer_radius = jnp.asarray(outer_radius, dtype=float)
-        self.inner_radius = jnp.asarray(inner_radius, dtype=float)
-        ro, ri = self.outer_radius, self.inner_radius
-        self.area = jnp.pi * (ro**2 - ri**2)
-        second_moment = jnp.pi * (ro**4 - ri**4) / 4
-        # Material and stiffness.
-        if youngs_modulus is not None:
-            _check_scalar("youngs_modulus", youngs_modulus, "Pa")
-            E = jnp.asarray(youngs_modulus, dtype=float)
-        else:
-            E = None
-        if shear_modulus is not None and poisson_ratio is not None:
-            raise ValueError(f"{_WHERE}: give shear_modulus or poisson_ratio, not both")
-        if shear_modulus is not None:
-            _check_scalar("shear_modulus", shear_modulus, "Pa")
-            G = jnp.asarray(shear_modulus, dtype=float)
-        elif E is not None:
-            nu = DEFAULT_POISSON_RATIO if poisson_ratio is None else poisson_ratio
-            _check_scalar("poisson_ratio", nu, "1")
-            nu_c = concrete(nu)
-            if nu_c is not None and nu_c >= 0.5:
-                raise ValueError(f"{_WHERE}: poisson_ratio must lie in (0, 0.5), got {float(nu_c)!r}")
-            G = E / (2 * (1 + jnp.asarray(nu, dtype=float)))
-        else:
-            G = None
+        self.outer_radius, self.inner_radius, self.area, second_moment = cross_section(
+            radius, outer_radius, inner_radius, DEFAULT_RADIUS)
+        E, G = material(youngs_modulus, shear_modulus, poisson_ratio, DEFAULT_POISSON_RATIO)
         self.youngs_modulus, self.shear_modulus = E, G
         if K_se is None or K_bt is None:
             if E is None or G is None:
@@ -185,12 +154,7 @@ class SpatialTendonRobot(AbstractForceModel):
         self.gravity = jnp.asarray(gravity, dtype=float)
         self.distributed_force = jnp.asarray(distributed_force, dtype=float)
         # Tendons.
-        tendons = default_tendons() if tendons is None else tuple(tendons)
-        if not tendons:
-            raise ValueError(f"{_WHERE}: tendons must not be empty")
-        for k, t in enumerate(tendons):
-            if not isinstance(t, Tendon):
-                raise TypeError(f"{_WHERE}: tendons[{k}] must be a cf.Tendon, got {type(t).__name__}")
+        tendons = check_tendons(default_tendons() if tendons is None else tuple(tendons))
         self.tendons = tendons
         positions = [t.end for t in tendons if t.end is not None]
         if concrete_length is not None:

@@ -66,9 +66,8 @@ def _routing_stack(rod: RodData, active, s):
 
 class _TendonLoads(NamedTuple):
     r"""The active tendons' distributed loads at one arc length, in the rank-one form
-    $A_i = k_i(|\dot p_i|^2 I - \dot p_i \dot p_i^T)$, $k_i = \tau_i/|\dot p_i|^3$
-   : per tendon `r`, `pd` (k, 3), `k`, `n2` (k,); summed `H`,
-    `a`, `b`."""
+    $A_i = k_i(|\dot p_i|^2 I - \dot p_i \dot p_i^T)$, $k_i = \tau_i/|\dot p_i|^3$:
+    per tendon `r`, `pd` (k, 3), `k`, `n2` (k,); summed `H`, `a`, `b`."""
 
     r: Array
     pd: Array
@@ -80,6 +79,7 @@ class _TendonLoads(NamedTuple):
 
     def A_times(self, x):
         """A_i x for each tendon (k, 3), x (k, 3) or (3,)."""
+        x = jnp.broadcast_to(x, self.pd.shape)
         return self.k[:, None] * (self.n2[:, None] * x - self.pd * jnp.sum(self.pd * x, -1, keepdims=True))
 
     def G_times(self, x):
@@ -92,7 +92,7 @@ class _TendonLoads(NamedTuple):
 
     def A(self):
         eye = jnp.eye(3, dtype=self.k.dtype)
-        return jnp.sum(self.k[:, None, None] * (self.n2[:, None, None] * eye
+        return jnp.sum(self.k[:, None, None] * (self.n2[:, None, None] * eye[None]
                                                  - self.pd[:, :, None] * self.pd[:, None, :]), axis=0)
 
     def G(self):
@@ -105,21 +105,21 @@ def _tendon_terms(rod: RodData, tensions, active, s, u, v) -> _TendonLoads:
     """The active tendons' loads at `s`, all at once."""
     r, dr, ddr = _routing_stack(rod, active, s)
     tau = jnp.stack([tensions[i] for i in active])
-    pd = cross(u, r) + v  # (k, 3)
+    pd = cross(u[None], r) + v[None]  # (k, 3)
     if dr is not None:
         pd = pd + dr
     n2 = jnp.sum(pd * pd, axis=-1)
     k = tau / (n2 * jnp.sqrt(n2))
-    w = cross(u, pd)
+    w = cross(u[None], pd)
     if dr is not None:
-        w = w + cross(u, dr) + ddr
+        w = w + cross(u[None], dr) + ddr
     a_k = k[:, None] * (n2[:, None] * w - pd * jnp.sum(pd * w, -1, keepdims=True))
     # H_i = -r̂ A_i r̂ = k n2 (|r|² I - r rᵀ) - k c cᵀ with c = r × ṗ.
     c = cross(r, pd)
     eye = jnp.eye(3, dtype=u.dtype)
     r2 = jnp.sum(r * r, axis=-1)
     kn2 = (k * n2)[:, None, None]
-    H = jnp.sum(kn2 * (r2[:, None, None] * eye - r[:, :, None] * r[:, None, :])
+    H = jnp.sum(kn2 * (r2[:, None, None] * eye[None] - r[:, :, None] * r[:, None, :])
                 - k[:, None, None] * c[:, :, None] * c[:, None, :], axis=0)
     return _TendonLoads(r, pd, k, n2, H, a_k.sum(0), cross(r, a_k).sum(0))
 

@@ -79,7 +79,7 @@ def figure_uncertainty(kind: str, robot=None, *, num_samples: int = 300, seed: i
             n, d = robot.num_actuators, robot.load_dim
             S = jnp.eye(n) * 1e-6
             p, Sp = pose_from_actuation_uncertainty(robot, tau, S)
-            taus = tau + jax.random.normal(key, (num_samples, n)) * 1e-3
+            taus = tau[None] + jax.random.normal(key, (num_samples, n)) * 1e-3
             tips = _samples_tips(robot, taus, jnp.zeros((num_samples, d)))
             title = "Fig. 3: tip uncertainty from actuation, Σ_τ = diag(1, 1) (mN m)² (eq. 12)"
         else:

@@ -17,6 +17,7 @@ resolved `config.json` and plots of each.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import csv
 import io
 import json
@@ -166,45 +167,104 @@ def _bound_rows(kind: str, d: int) -> list[str]:
 
 
 def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
-    import equinox as eqx
-    import jax
+    """Run `contforce sensors` for a parsed config (`parse_sensor_config`) into `out`:
+    the CSV files, `config.json` and the plots; returns the results as a dict."""
+    out = check_out_dir(out)
+    st = _study(config)
+    grid = _jacobian_map(st)
+    dirs, sens, req, rows, mc_value = _at_configuration(st, grid, config)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_sensitivities(out, st, dirs, rows)
+    rmap = _write_map(out, st, grid)
+    alloc, alloc_rows = _write_allocation(out, st, grid)
+    atomic_write(out / "config.json", json.dumps(config, indent=2) + "\n")
+    s, act_names = st.s, st.robot.actuator_names
+    labels = [f"{act_names[grid.ia]} ({st.a_unit})", f"{act_names[grid.ib]} ({st.a_unit})", 1 / st.a_si]
+    _plots(out, st.robot, st.tau, st.F, dirs, rows, (grid.t1, grid.t2), labels, grid.bmap, rmap, alloc_rows, alloc,
+           s, st.pose_keys, st.entry.study.get("draw"))
+    _summary(echo, st, dirs, sens, req, rmap, alloc, grid.failed)
+    return dict(worst=float(sens.worst_sigma), sensitivities=rows, required=req, mc_value=mc_value,
+                allocation=alloc, map=grid.bmap, rmap=rmap, grid=(grid.t1, grid.t2), failed_grid=grid.failed)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Study:
+    """What every part of the study needs, from the config."""
+
+    robot: object
+    entry: object
+    s: dict  # the [sensors] table
+    pre: str  # the actuation's config name (tau, tension)
+    a_unit: str
+    a_si: float
+    N: int  # measurements averaged
+    layout: list
+    sig1: np.ndarray  # the σ of one measurement, SI
+    display: list  # (name, unit, SI -> unit) of each sensor
+    sig: object  # the σ of the N-measurement mean
+    tau: object
+    F: object
+    target: float
+    pose_keys: list
+
+    @property
+    def m(self) -> int:
+        return len(self.sig1)
+
+
+def _study(config) -> _Study:
     import jax.numpy as jnp
-    import optimistix as optx
 
     from contforce import analysis as an
-    from .. import build_filter, case_keys, fill_filter_defaults
-    from contforce.simulation import monte_carlo_rmse
 
-    out = check_out_dir(out)
     s = config["sensors"]
     entry = model_entry(config["robot"].get("model", "planar"))
     robot = build_model(config["robot"])
     pre, a_unit, a_si = entry.study["actuation"]
-    N = s["measurements"]
     layout = sensor_layout(config["robot"], robot)
     sig1 = np.asarray(entry.sensor_sigmas({k: s[k] for k in entry.sensor_keys}, robot), dtype=float)
-    m = len(sig1)
     names = an.sensor_names(robot)
-    display = [(names[i], *_display_unit(layout[i])) for i in range(m)]  # (name, unit, SI -> unit)
-    sig = jnp.asarray(sig1 / math.sqrt(N))  # the σ's of the N-measurement mean
-    tau = jnp.asarray(s[f"{pre}_{a_unit}"]) * a_si
-    F = jnp.asarray(s["force_mN"]) * 1e-3
-    target = s["target_force_sigma_mN"] * 1e-3
+    display = [(names[i], *_display_unit(layout[i])) for i in range(len(sig1))]
     k_pose = robot.output_space.dim
-    pose_keys = list(dict.fromkeys(layout[:k_pose]))  # the pose sensor's keys, in order
-    load_names = list(robot.load_names)
-    results = {}
+    return _Study(robot, entry, s, pre, a_unit, a_si, s["measurements"], layout, sig1, display,
+                  jnp.asarray(sig1 / math.sqrt(s["measurements"])), jnp.asarray(s[f"{pre}_{a_unit}"]) * a_si,
+                  jnp.asarray(s["force_mN"]) * 1e-3, s["target_force_sigma_mN"] * 1e-3,
+                  list(dict.fromkeys(layout[:k_pose])))
 
-    # one compiled map of J and C: the grid, the studied configuration, the allocation's
+
+@dataclasses.dataclass(frozen=True)
+class _Grid:
+    """J and C over the two-actuator grid, at the configuration and at the
+    allocation's configurations (one compiled map)."""
+
+    t1: np.ndarray
+    t2: np.ndarray
+    ia: int
+    ib: int
+    points: np.ndarray  # (G, n) actuations
+    bmap: object  # the grid's BoundMap
+    J0: object
+    C0: object
+    Ja: object
+    Ca: object
+    failed: int  # grid points where the model solve failed
+
+
+def _jacobian_map(st: _Study) -> _Grid:
+    import jax.numpy as jnp
+
+    from contforce import analysis as an
+
+    s, pre, a_unit, a_si = st.s, st.pre, st.a_unit, st.a_si
     g = s["grid_points"]
     ia, ib = (i - 1 for i in s["grid_actuators"])
     t1 = np.linspace(*s[f"grid_{pre}1_{a_unit}"], g) * a_si
     t2 = np.linspace(*s[f"grid_{pre}2_{a_unit}"], g) * a_si
     pairs = np.asarray(an.workspace_grid(t1, t2))
-    grid = np.tile(np.asarray(tau), (len(pairs), 1))
+    grid = np.tile(np.asarray(st.tau), (len(pairs), 1))
     grid[:, ia], grid[:, ib] = pairs[:, 0], pairs[:, 1]
     alloc_taus = jnp.asarray(s[f"allocation_{pre}_{a_unit}"]) * a_si
-    everything = an.bound_map(robot, jnp.concatenate([jnp.asarray(grid), tau[None], alloc_taus]), F, sig)
+    everything = an.bound_map(st.robot, jnp.concatenate([jnp.asarray(grid), st.tau[None], alloc_taus]), st.F, st.sig)
     G = len(grid)
     bmap = an.BoundMap(*(a[:G] for a in everything))
     J0, C0 = everything.J[G], everything.C[G]
@@ -213,9 +273,25 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
         raise ConfigError(f"sensors.{pre}_{a_unit}: the model solve failed at the studied configuration")
     if not np.all(np.isfinite(np.asarray(Ca))):
         raise ConfigError(f"sensors.allocation_{pre}_{a_unit}: the model solve failed at one of its configurations")
-    failed_grid = int(np.sum(~np.isfinite(np.asarray(bmap.C)).all(axis=(1, 2))))
+    failed = int(np.sum(~np.isfinite(np.asarray(bmap.C)).all(axis=(1, 2))))
+    return _Grid(t1, t2, ia, ib, grid, bmap, J0, C0, Ja, Ca, failed)
 
-    # 1. sensable directions and sensitivities at the configuration
+
+def _at_configuration(st: _Study, grid: _Grid, config):
+    """Sensable directions, the bound's sensitivities, the required pose accuracy and
+    (opt-in) the Monte Carlo RMSE's gradient at the configuration: `(directions,
+    sensitivities, required, rows of sensitivities.csv, the Monte Carlo RMSE)`."""
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+
+    from contforce import analysis as an
+    from contforce.simulation import monte_carlo_rmse
+
+    from .. import build_filter, case_keys, fill_filter_defaults
+
+    robot, m, s, N, target = st.robot, st.m, st.s, st.N, st.target
+
     @eqx.filter_jit
     def at_configuration(J, C, sig):
         halved = jax.vmap(lambda i: an.worst_force_sigma_from_jacobians(
@@ -224,29 +300,34 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
                 an.bound_sensitivities_from_jacobians(J, C, sig),
                 an.required_pose_scale_from_jacobians(J, C, sig, target), halved(jnp.arange(m)))
 
-    dirs, sens, req, halved = at_configuration(J0, C0, sig)
+    dirs, sens, req, halved = at_configuration(grid.J0, grid.C0, st.sig)
     mc_grad = [math.nan] * m
     mc_value = math.nan
     if s["mc_trials"] > 0:
-        scenario = entry.scenarios[s["mc_scenario"]](robot)
+        scenario = st.entry.scenarios[s["mc_scenario"]](robot)
         params = {k: v[1] for k, v in case_keys(config["robot"]).items()}
         params["filter"] = s["mc_filter"]
         fill_filter_defaults(params)
-        f = lambda sg: monte_carlo_rmse(robot, scenario, lambda Q: build_filter(params, Q, robot), sg,
+        f = lambda sg: monte_carlo_rmse(robot, scenario, lambda Q: build_filter(params, Q, robot), sg,  # noqa: E731
                                         num_trials=s["mc_trials"], num_average=N, final_steps=10)
-        value, grad = eqx.filter_jit(lambda sg: (f(sg), jax.jacfwd(f)(sg)))(jnp.asarray(sig1))
+        value, grad = eqx.filter_jit(lambda sg: (f(sg), jax.jacfwd(f)(sg)))(jnp.asarray(st.sig1))
         mc_value, mc_grad = float(value), np.asarray(grad)
     rows = []
-    for i, (name, unit, k) in enumerate(display):
-        rows.append([name, float(sig1[i] * k), unit, float(sens.gradient[i] / math.sqrt(N) / k * 1e3),
+    for i, (name, unit, k) in enumerate(st.display):
+        rows.append([name, float(st.sig1[i] * k), unit, float(sens.gradient[i] / math.sqrt(N) / k * 1e3),
                      float(sens.elasticity[i]),
                      float(halved[i] * 1e3),
                      float(mc_grad[i] / k * 1e3),
-                     float(mc_grad[i] * sig1[i] / mc_value) if s["mc_trials"] > 0 else math.nan])
-    _csv_header = ["sensor", "sigma", "unit", "d_worst_force_sigma_mN_per_unit", "bound_elasticity",
-                   "worst_force_sigma_if_halved_mN", "d_mc_rmse_mN_per_unit", "mc_rmse_elasticity"]
-    out.mkdir(parents=True, exist_ok=True)
-    _csv(out / "sensitivities.csv", _csv_header, rows)
+                     float(mc_grad[i] * st.sig1[i] / mc_value) if s["mc_trials"] > 0 else math.nan])
+    return dirs, sens, req, rows, mc_value
+
+
+def _write_sensitivities(out, st: _Study, dirs, rows) -> None:
+    """sensitivities.csv and directions.csv."""
+    header = ["sensor", "sigma", "unit", "d_worst_force_sigma_mN_per_unit", "bound_elasticity",
+              "worst_force_sigma_if_halved_mN", "d_mc_rmse_mN_per_unit", "mc_rmse_elasticity"]
+    _csv(out / "sensitivities.csv", header, rows)
+    load_names = list(st.robot.load_names)
     d = len(load_names)
     r = len(dirs.compliance_singular_values)
     _csv(out / "directions.csv", ["kind", "sigma_or_singular_value", "unit", *(f"direction_{n}" for n in load_names)],
@@ -254,50 +335,60 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
           for i, row in enumerate(_bound_rows("bound", d))]
          + [[row, float(dirs.compliance_singular_values[i]), "m/N", *np.asarray(dirs.compliance_directions[:, i]).tolist()]
             for i, row in enumerate(_bound_rows("compliance", r))])
-    results.update(worst=float(sens.worst_sigma), sensitivities=rows, required=req, mc_value=mc_value)
 
-    # 2. the workspace map and the required pose accuracy there
-    rmap = an.required_pose_scale_map(bmap, sig, target)
+
+def _write_map(out, st: _Study, grid: _Grid):
+    """bound_map.csv: the workspace map and the required pose accuracy there."""
+    from contforce import analysis as an
+
+    bmap, a_si, s = grid.bmap, st.a_si, st.s
+    rmap = an.required_pose_scale_map(bmap, st.sig, st.target)
     scale = np.asarray(rmap.scale)
-    act_names = robot.actuator_names
-    map_rows = []
-    for j in range(len(grid)):
-        map_rows.append([float(grid[j, ia] / a_si), float(grid[j, ib] / a_si), float(bmap.worst_sigma[j] * 1e3),
-                         float(bmap.best_sigma[j] * 1e3), *np.asarray(bmap.worst_direction[j]).tolist(),
-                         float(scale[j]), *(float(scale[j] * s[key]) for key in pose_keys),
-                         int(rmap.feasible[j])])
-    _csv(out / "bound_map.csv", [f"{act_names[ia]}_{a_unit}", f"{act_names[ib]}_{a_unit}", "worst_force_sigma_mN",
-                                 "best_force_sigma_mN", *(f"worst_direction_{n}" for n in load_names),
-                                 "required_pose_scale", *(f"required_{key}" for key in pose_keys), "feasible"],
-         map_rows)
+    act_names = st.robot.actuator_names
+    load_names = list(st.robot.load_names)
+    rows = [[float(grid.points[j, grid.ia] / a_si), float(grid.points[j, grid.ib] / a_si),
+             float(bmap.worst_sigma[j] * 1e3), float(bmap.best_sigma[j] * 1e3),
+             *np.asarray(bmap.worst_direction[j]).tolist(), float(scale[j]),
+             *(float(scale[j] * s[key]) for key in st.pose_keys), int(rmap.feasible[j])]
+            for j in range(len(grid.points))]
+    _csv(out / "bound_map.csv", [f"{act_names[grid.ia]}_{st.a_unit}", f"{act_names[grid.ib]}_{st.a_unit}",
+                                 "worst_force_sigma_mN", "best_force_sigma_mN",
+                                 *(f"worst_direction_{n}" for n in load_names), "required_pose_scale",
+                                 *(f"required_{key}" for key in st.pose_keys), "feasible"], rows)
+    return rmap
 
-    # 3. the optimal allocation of the sensor budget
-    weights = np.ones(m) if s["cost_weights"] is None else np.asarray(s["cost_weights"])
-    w_si = weights * np.asarray(sig) ** 2  # cost of sensor i = weights_i (σ_i,given / σ_i)²
-    alloc = an.allocate_budget(Ja, Ca, sig, w_si)
-    a_sig = np.asarray(alloc.sigmas) * math.sqrt(N)
-    alloc_rows = [[name, float(sig1[i] * k), float(a_sig[i] * k), unit, float(alloc.share[i]),
-                   float(weights[i] / weights.sum())] for i, (name, unit, k) in enumerate(display)]
+
+def _write_allocation(out, st: _Study, grid: _Grid):
+    """allocation.csv: the optimal split of the sensor budget."""
+    from contforce import analysis as an
+
+    s = st.s
+    weights = np.ones(st.m) if s["cost_weights"] is None else np.asarray(s["cost_weights"])
+    w_si = weights * np.asarray(st.sig) ** 2  # cost of sensor i = weights_i (σ_i,given / σ_i)²
+    alloc = an.allocate_budget(grid.Ja, grid.Ca, st.sig, w_si)
+    a_sig = np.asarray(alloc.sigmas) * math.sqrt(st.N)
+    rows = [[name, float(st.sig1[i] * k), float(a_sig[i] * k), unit, float(alloc.share[i]),
+             float(weights[i] / weights.sum())] for i, (name, unit, k) in enumerate(st.display)]
     _csv(out / "allocation.csv", ["sensor", "given_sigma", "optimal_sigma", "unit", "optimal_budget_share",
-                                  "given_budget_share"], alloc_rows)
-    results.update(allocation=alloc, map=bmap, rmap=rmap, grid=(t1, t2), failed_grid=failed_grid)
+                                  "given_budget_share"], rows)
+    return alloc, rows
 
-    atomic_write(out / "config.json", json.dumps(config, indent=2) + "\n")
-    labels = [f"{act_names[ia]} ({a_unit})", f"{act_names[ib]} ({a_unit})", 1 / a_si]
-    _plots(out, robot, tau, F, dirs, rows, (t1, t2), labels, bmap, rmap, alloc_rows, alloc, s, pose_keys,
-           entry.study.get("draw"))
 
+def _summary(echo, st: _Study, dirs, sens, req, rmap, alloc, failed_grid: int) -> None:
+    import optimistix as optx
+
+    s, pre, a_unit = st.s, st.pre, st.a_unit
     echo(f"contforce sensors: robot at {pre} = {s[f'{pre}_{a_unit}']} {a_unit}, F = {s['force_mN']} mN, "
-         f"{N} measurement(s) averaged")
+         f"{st.N} measurement(s) averaged")
     worst_dir = ", ".join(f"{v:+.3f}" for v in np.asarray(dirs.directions[:, -1]))
     echo(f"  worst-direction force sigma (CRLB): {sens.worst_sigma * 1e3:.2f} mN along "
          f"[{worst_dir}]; best {dirs.sigma[0] * 1e3:.2f} mN")
     best = int(np.argmax(np.asarray(sens.elasticity)))
-    echo(f"  improving {display[best][0]} buys most: elasticity {float(sens.elasticity[best]):.2f} "
+    echo(f"  improving {st.display[best][0]} buys most: elasticity {float(sens.elasticity[best]):.2f} "
          "(% change of the worst force sigma per % change of that sensor's sigma)")
     if bool(req.feasible):
         limits = " and ".join(f"{key.split('_sigma')[0]} sigma <= {float(req.scale) * s[key]:.4g} {_unit(key)[0]}"
-                              for key in pose_keys)
+                              for key in st.pose_keys)
         echo(f"  to resolve {s['target_force_sigma_mN']} mN in every direction here: {limits} "
              f"(scale {float(req.scale):.4g})")
     else:
@@ -310,7 +401,6 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
          f"against {float(alloc.baseline) * 1e3:.2f} mN for the given sensors, same cost "
          f"({'converged' if alloc.result == optx.RESULTS.successful else 'NOT converged'}, "
          f"{int(alloc.num_steps)} BFGS steps)")
-    return results
 
 
 def _display_unit(key: str) -> tuple[str, float]:

@@ -11,3 +11,4 @@ from ._config import (
 from ._run import initialize_distributed as initialize_distributed
 from ._run import run_sweep as run_sweep
 from ._command import PARSER as PARSER, add_arguments as add_arguments, run as run
+from ._run import Prepared as Prepared

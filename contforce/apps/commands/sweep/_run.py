@@ -129,9 +129,6 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
     (a different sweep there is refused), and every configuration's robot, scenario
     and filter."""
     import jax
-    import jax.numpy as jnp
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-    from tqdm.auto import tqdm
 
     out = Path(out)
     processes = jax.process_count()
@@ -140,26 +137,60 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
         echo, progress = (lambda *a, **k: None), False
     if merge and processes == 1 and not (out / STORE).exists():  # refuse at once (below: process 0's turn)
         raise ConfigError(f"--merge: {str(out)!r} holds no results of a sweep yet; run its parts (--part I/N) first")
+    devices = _devices(devices, processes)
+    prepared = Prepared(config, bounds=writer)
+    store = SweepStore(out, config, [it["scenario"].num_steps for it in prepared.items],
+                       [np.asarray(it["scenario"].F) for it in prepared.items], prepared.robot.load_names)
+    every = [(c, k) for c in range(len(prepared.items)) for k in range(store.num_chunks)]
+    mine = every if part is None else [ch for j, ch in enumerate(every) if j % part[1] == part[0] - 1]
+    todo_mask = _open_store(store, prepared, out, every, mine, merge, writer, processes)
+    if merge:
+        return _finish(store, prepared, out, echo)
+    todo = [ch for ch, left in zip(mine, todo_mask) if left]
+    where = f" in {processes} processes" if processes > 1 else ""
+    echo(f"contforce sweep: {len(prepared.items)} configuration(s) x {store.num_trials} trials on "
+         f"{len(devices)} {devices[0].platform} device(s){where}")
+    _run_chunks(config, prepared, store, todo, devices, progress, writer, processes)
+    if processes > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("contforce sweep: every chunk written")
+    if not writer:
+        return []
+
+    missing = [(c, k) for c, k in every if not store.is_done(c, k)]
+    if part is not None and missing:
+        echo(f"contforce sweep: part {part[0]}/{part[1]} done; {len(missing)} chunk(s) of other parts are "
+             "still missing: the last part to finish, or --merge, writes the summary")
+        return []
+    return _finish(store, prepared, out, echo)
+
+
+def _devices(devices, processes: int) -> list:
+    """The devices to shard trials over: all (None), the first `devices` (an int), or
+    the given ones."""
+    import jax
+
     available = jax.devices()
     if devices is None:
-        devices = available
-    elif isinstance(devices, int):
+        return list(available)
+    if isinstance(devices, int):
         if processes > 1:
             raise ConfigError(f"--devices cannot be combined with a multi-process run ({processes} "
                               "processes): every process's devices take part")
         if not 1 <= devices <= len(available):
             raise ConfigError(f"--devices must be between 1 and {len(available)} (the JAX devices here), "
                               f"got {devices}")
-        devices = available[:devices]
-    devices = list(devices)
-    prepared = Prepared(config, bounds=writer)
-    store = SweepStore(out, config, [it["scenario"].num_steps for it in prepared.items],
-                       [np.asarray(it["scenario"].F) for it in prepared.items], prepared.robot.load_names)
-    every = [(c, k) for c in range(len(prepared.items)) for k in range(store.num_chunks)]
-    mine = every if part is None else [ch for j, ch in enumerate(every) if j % part[1] == part[0] - 1]
+        return list(available[:devices])
+    return list(devices)
 
-    # Process 0 alone touches DIR: it refuses a different sweep before any work, opens
-    # the store and finds what is left to do; the others learn the outcome by broadcast.
+
+def _open_store(store, prepared, out, every, mine, merge: bool, writer: bool, processes: int) -> np.ndarray:
+    """Process 0 alone touches DIR: it refuses a different sweep before any work, opens
+    the store and finds which of `mine` are left to do; the others learn the outcome
+    by broadcast. Returns that mask (raises the refusal's `ConfigError`)."""
+    import jax
+
     refused = None
     todo_mask = np.zeros(len(mine), dtype=bool)
     if writer:
@@ -185,19 +216,22 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
         todo_mask = np.asarray(flags[1:], dtype=bool)
     if refused is not None:
         raise refused
-    if merge:
-        return _finish(store, prepared, out, echo)
-    todo = [ch for ch, left in zip(mine, todo_mask) if left]
+    return todo_mask
 
-    mesh = Mesh(np.asarray(devices), ("trials",))
-    sharding = NamedSharding(mesh, PartitionSpec("trials"))
-    per_call = config.sweep["device_batch"] * len(devices)
-    seed = config.sweep["seed"]
+
+def _run_chunks(config, prepared, store, todo, devices, progress, writer: bool, processes: int) -> None:
+    """Compute the chunks `todo`, trials sharded over `devices`, each written to the
+    store (by process 0) as soon as it is done, with a progress bar."""
+    import jax
+    import jax.numpy as jnp
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    from tqdm.auto import tqdm
+
     from contforce.simulation import run_trials
 
-    where = f" in {processes} processes" if processes > 1 else ""
-    echo(f"contforce sweep: {len(prepared.items)} configuration(s) x {store.num_trials} trials on "
-         f"{len(devices)} {devices[0].platform} device(s){where}")
+    sharding = NamedSharding(Mesh(np.asarray(devices), ("trials",)), PartitionSpec("trials"))
+    per_call = config.sweep["device_batch"] * len(devices)
+    seed = config.sweep["seed"]
     total = store.num_trials * len(prepared.items)
     done = total - sum(np.subtract(*store.chunk_range(k)[::-1]) for _, k in todo)
     bar = tqdm(total=total, initial=done, unit="trial", disable=None if progress is None else not progress,
@@ -219,19 +253,6 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
             if writer:
                 F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
                 store.write_chunk(c, k, F_est, F_cov, ok)
-    if processes > 1:
-        from jax.experimental import multihost_utils
-
-        multihost_utils.sync_global_devices("contforce sweep: every chunk written")
-    if not writer:
-        return []
-
-    missing = [(c, k) for c, k in every if not store.is_done(c, k)]
-    if part is not None and missing:
-        echo(f"contforce sweep: part {part[0]}/{part[1]} done; {len(missing)} chunk(s) of other parts are "
-             "still missing: the last part to finish, or --merge, writes the summary")
-        return []
-    return _finish(store, prepared, out, echo)
 
 
 def _gather(arrays, processes: int):
