@@ -19,7 +19,10 @@ reverse mode and to any order, never through Newton's iterations). The slopes in
 $x$ and in `ShootingParams.fast` come from one vmapped forward pass whatever the
 number of tangent directions; `slow` parameters cost one more forward pass, and only
 when they are differentiated; `tip` values enter the residual alone, as
-$r = r_\text{rod} - \text{tip}$, and so cost no integration.
+$r = r_\text{rod} - \text{tip}$, and so cost no integration. For a scalar base
+state (the planar rod's u(0)) Newton's slope is one plain forward pass, and the
+derivatives at the root one pass of forward mode in the parameters of a function
+whose value already carries the slopes in x.
 """
 
 from __future__ import annotations
