@@ -43,6 +43,8 @@ def test_the_jump_test_changes_the_estimate_and_keeps_one_state_type():
 
 
 def test_the_spatial_load_and_sensor_keywords_are_their_strategies():
+    """The keyword forms build the very strategy objects (so every solve is the same
+    program), and those map a load vector to the same loads."""
     robot = cf.SpatialTendonRobot()
     s = robot.disc_positions()[6]
     by_name = robot.measuring("shape", at=robot.disc_positions(4), orientation=True).estimating(
@@ -51,8 +53,14 @@ def test_the_spatial_load_and_sensor_keywords_are_their_strategies():
         cf.spatial.KnownDirection(cf.spatial.PointForce(s), [0.0, -1.0, 0.0]))
     assert by_name.load_dim == by_object.load_dim == 1
     assert by_name.output_space == by_object.output_space
-    tensions, load = jnp.array([1.0, 0.3, 0.2, 0.3]), jnp.array([0.04])
-    assert tree_allclose(by_name.linearize(tensions, load), by_object.linearize(tensions, load), rtol=0.0)
+    assert tree_allclose(by_name.load, by_object.load, rtol=0.0)
+    assert tree_allclose(by_name.sensor, by_object.sensor, rtol=0.0)
+    force, moment, points = by_name.loads_of(jnp.array([0.04]))
+    assert tree_allclose((force, moment, points), by_object.loads_of(jnp.array([0.04])), rtol=0.0)
+    np.testing.assert_allclose(np.asarray(points[0][1]), [0.0, -0.04, 0.0])
+    assert points[0][0] == s and not np.any(np.asarray(force)) and not np.any(np.asarray(moment))
+    # a different load is told apart (the comparisons can fail)
+    assert not tree_allclose(by_name.load, robot.estimating("point", s).load, rtol=0.0)
 
 
 @pytest.mark.parametrize("kwargs, match", [

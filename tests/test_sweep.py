@@ -126,7 +126,7 @@ def test_a_spatial_config_builds_the_robot_sensor_and_filters(run_cli, tmp_path)
     import contforce as cf
     from contforce.apps import build_filter, sensor_covariance
     from contforce.apps.commands.sweep import parse_config
-    from contforce.apps.commands.sweep._config import build_robot
+    from contforce.apps.commands.sweep import build_robot
 
     config = parse_config(SPATIAL)
     robot = build_robot(config)

@@ -4,6 +4,7 @@ from ._config import (
     CASE_KEYS as CASE_KEYS,
     ConfigError as ConfigError,
     SweepConfig as SweepConfig,
+    build_robot as build_robot,
     default_config_text as default_config_text,
     load_config as load_config,
     parse_config as parse_config,
