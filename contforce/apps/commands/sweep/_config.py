@@ -1,6 +1,6 @@
 """Sweep configuration: a TOML file, validated whole before any work starts.
 
-Every key is documented in the README ("Sweep configuration"). A list given for a
+Every key is documented in docs/lab-notes.md ("Sweep configuration"). A list given for a
 scalar case key expands into a grid. Errors are `ConfigError`s whose message names
 the offending key (the CLI prints it on one line and exits with status 2). The robot
 table, the model's sensor keys, the filters and their defaults come from the
@@ -182,5 +182,5 @@ def case_scenario(config: SweepConfig, case: Case, model):
     return build_scenario(config.robot, name, config.scenarios.get(name), model)
 
 
-#: The case keys of the default (planar) robot (documented in the README).
+#: The case keys of the default (planar) robot (documented in docs/lab-notes.md).
 CASE_KEYS = case_keys({})
