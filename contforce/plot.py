@@ -143,7 +143,10 @@ def plot_force_estimates(ax, F_est, F_cov=None, F_true=None, *, steps=None, k: f
             arts.append(ax.fill_between(t, F_est[:, i] * 1e3 - k * sd, F_est[:, i] * 1e3 + k * sd,
                                         color=color, alpha=0.2, lw=0, label=f"±{k:g}σ"))
         if F_true is not None:
-            arts.append(ax.plot(t, np.asarray(F_true)[:, i] * 1e3, color=color, lw=1.0, ls="--",
+            # interleaved dashes (each component's dash offset by the others'), so that
+            # true components that coincide (Fx = Fy) all stay visible
+            dash = (i * 3.0, (3.0, 3.0 * (len(names) - 1) or 3.0))
+            arts.append(ax.plot(t, np.asarray(F_true)[:, i] * 1e3, color=color, lw=1.0, ls=dash,
                                 label=f"true {name}")[0])
     ax.set_xlabel("step")
     ax.set_ylabel("force (mN)")

@@ -1,9 +1,13 @@
-"""Writes the notebooks (outputs stripped) from the cell sources below:
-python notebooks/_make.py"""
+"""Writes the notebooks from the cell sources below and executes them, so that they
+are committed with their outputs (figures included), which the repository page and the
+documentation site show: python notebooks/_make.py [NAME ...]"""
 
 from pathlib import Path
 
+import sys
+
 import nbformat as nbf
+from nbclient import NotebookClient
 
 HERE = Path(__file__).parent
 
@@ -22,9 +26,7 @@ PAPER = [
 Every figure of the paper's Sections II–IV, regenerated with contforce, and each of the
 paper's claims checked in a sentence against what the run shows. The same figures come
 from `contforce figures --out DIR`.""",
-    """import matplotlib
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+    """import matplotlib.pyplot as plt
 import numpy as np
 import jax.numpy as jnp
 import contforce as cf
@@ -71,9 +73,7 @@ TUTORIAL = [
 
 The model, its Jacobians, uncertainty ellipses, a filter, a small Monte Carlo and a
 custom scenario. SI units throughout (m, rad, N, N m).""",
-    """import matplotlib
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+    """import matplotlib.pyplot as plt
 import jax, jax.numpy as jnp, numpy as np
 import contforce as cf
 import contforce.plot as cfp
@@ -119,8 +119,8 @@ assert mc.metrics["final_rmse"] >= 0.9 * float(cf.rms(bound))""",
 The same table works in a sweep config (`[scenarios.NAME]`).""",
     """wave = cf.scenario_from_spec({   # 100 steps, like the paper's tests: the same compiled filter
     "name": "wave", "steps": 100,
-    "tau": [{"kind": "hold", "value": [8.0, 4.0]}, {"kind": "sinusoid", "amplitude": [4.0, 2.0], "period": 30}],
-    "force": [{"kind": "ramp", "from": [0.0, 0.0], "to": [20.0, -10.0], "start": 0, "stop": 30}],
+    "tau_mNm": [{"kind": "hold", "value": [8.0, 4.0]}, {"kind": "sinusoid", "amplitude": [4.0, 2.0], "period": 30}],
+    "force_mN": [{"kind": "ramp", "from": [0.0, 0.0], "to": [20.0, -10.0], "start": 0, "stop": 30}],
 })
 z_true, ok = cf.true_measurements(robot, wave)
 zs = cf.simulate_measurements(jax.random.PRNGKey(1), z_true, Q, 100)
@@ -136,9 +136,7 @@ The paper asks for "guidelines for how accurate sensors must be ... to achieve f
 sensing", and for the directions in which it is impossible. Here the answer comes from
 the Cramér–Rao bound and its gradients, all by `jax.grad`/`jax.jacfwd` through the
 solver. `contforce sensors --out DIR` writes the same study as CSV and plots.""",
-    """import matplotlib
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+    """import matplotlib.pyplot as plt
 import jax, jax.numpy as jnp, numpy as np
 import contforce as cf
 
@@ -198,9 +196,7 @@ the ten discs, 0.5 mm per axis, plus the tensions at 0.125 N) takes the mean of 
 measurements per step for 20 steps. Each candidate disc is a model; the static-load
 MAP of each (`cf.static_load_map`) gives its evidence, and `cf.compare_models` the
 posterior over the discs.""",
-    """import matplotlib
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+    """import matplotlib.pyplot as plt
 import jax, jax.numpy as jnp, numpy as np
 import contforce as cf
 import contforce.plot as cfp
@@ -250,6 +246,12 @@ assert np.all(res.accuracy == 1.0) and res.failures.sum() == 0
 assert np.all(np.abs(res.F_est[..., 0] - weight) < 5e-3)""",
 ]
 
-for name, cells in (("01_reproducing_the_paper", PAPER), ("02_api_tutorial", TUTORIAL),
-                    ("03_sensor_accuracy", SENSORS), ("04_spatial_force_sensing", SPATIAL)):
-    nbf.write(nb(cells), HERE / f"{name}.ipynb")
+BOOKS = {"01_reproducing_the_paper": PAPER, "02_api_tutorial": TUTORIAL, "03_sensor_accuracy": SENSORS,
+         "04_spatial_force_sensing": SPATIAL}
+
+if __name__ == "__main__":
+    for name in sys.argv[1:] or BOOKS:
+        book = nb(BOOKS[name])
+        NotebookClient(book, timeout=1800, kernel_name="python3", resources={"metadata": {"path": str(HERE)}}).execute()
+        nbf.write(book, HERE / f"{name}.ipynb")
+        print("wrote", name)

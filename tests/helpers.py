@@ -67,3 +67,31 @@ def tree_allclose(a, b, *, rtol=1e-7, atol=0.0) -> bool:
     lb, tb = jax.tree_util.tree_flatten(b)
     return ta == tb and all(np.allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol, equal_nan=True)
                             for x, y in zip(la, lb))
+
+
+class CountLowerings:
+    """`with CountLowerings() as c: ...` counts the programs JAX lowered (traced and
+    compiled, or loaded from the persistent cache) inside the block, as `c.count`:
+    zero means every call reused a compiled program."""
+
+    _active = []
+    _registered = False
+
+    def __enter__(self):
+        import jax
+
+        if not CountLowerings._registered:
+            jax.monitoring.register_event_duration_secs_listener(CountLowerings._listen)
+            CountLowerings._registered = True
+        self.count = 0
+        CountLowerings._active.append(self)
+        return self
+
+    def __exit__(self, *exc):
+        CountLowerings._active.remove(self)
+
+    @staticmethod
+    def _listen(name, duration, **kwargs):
+        if name == "/jax/core/compile/jaxpr_to_mlir_module_duration":
+            for counter in CountLowerings._active:
+                counter.count += 1

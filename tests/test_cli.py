@@ -24,11 +24,14 @@ def test_default_model_prints_the_paper_values(subprocess_env):
 
 
 def test_loaded_model_and_bad_input(run_cli):
-    status, out, err = run_cli("model", "--force", "30", "30")
+    status, out, err = run_cli("model", "--force-mN", "30", "30")
     assert status == 0, err
-    assert "tip pose" in out
+    assert "tip pose" in out and "F = [30. 30.] mN" in out
+    assert "compiling" in err and "solved in" in err  # what it is doing, on stderr
     status, _, err = run_cli("model", "--length", "-1")
     assert status == 2
     assert "length" in err and err.count("\n") == 1
-    status, _, err = run_cli("model", "--tau", "1", "2", "3")
-    assert status == 2 and "--tau" in err
+    status, _, err = run_cli("model", "--tau-mNm", "1", "2", "3")
+    assert status == 2 and "--tau-mNm" in err
+    status, _, err = run_cli("model", "--tau", "12", "6")  # the former name, without its unit
+    assert status == 2 and "--tau is now --tau-mNm" in err

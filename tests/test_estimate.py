@@ -111,3 +111,26 @@ def test_a_spatial_log_is_checked_before_any_work(tmp_path, run_cli, rows, heade
     status, _, err = run_cli("estimate", log, "--out", tmp_path / "o", "--config", cfg)
     assert status == 2 and message in err and err.count("\n") == 1, err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("mistake, column, reason", [
+    ("mm", "x", "a log in mm"),
+    ("mNm", "tau1", "a log in mN m"),
+    ("deg", "theta", "a log in degrees"),
+    ("ms", "t", "a log in milliseconds"),
+])
+def test_a_log_in_the_wrong_unit_is_refused_before_any_work(tmp_path, run_cli, simulated_log, mistake, column,
+                                                            reason):
+    """The same log written in mm, mN m, degrees or ms: exit 2 naming the column and the
+    likely unit mistake, and nothing written."""
+    log, _, _ = simulated_log
+    rows = [[float(v) for v in line.split(",")] for line in log.read_text().splitlines()[1:]]
+    index = {"ms": 0, "mm": 1, "deg": 3, "mNm": 4}[mistake]
+    scale = {"ms": 1e3, "mm": 1e3, "deg": 180 / np.pi, "mNm": 1e3}[mistake]
+    bad = tmp_path / f"log_{mistake}.csv"
+    _write_log(bad, [[v * scale if i == index else v for i, v in enumerate(r)] for r in rows])
+    out = tmp_path / "est"
+    status, _, err = run_cli("estimate", bad, "--out", out)
+    assert status == 2, err
+    assert f"column '{column}'" in err and reason in err and err.count("\n") == 1
+    assert not out.exists()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import contforce as cf
-from helpers import DEVICE_BATCH, PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, central_difference
+from helpers import DEVICE_BATCH, CountLowerings, PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, central_difference
 
 SIGMA_F = np.eye(2) * 1e-4
 
@@ -120,22 +120,28 @@ def test_paper_scenarios_follow_spec():
     spec = {
         "name": "test1",
         "steps": 100,
-        "tau": [{"kind": "ramp", "from": [12, 6], "to": [-12, -6]}],
-        "force": [{"kind": "step", "at": 10, "value": [30, 30]}],
+        "tau_mNm": [{"kind": "ramp", "from": [12, 6], "to": [-12, -6]}],
+        "force_mN": [{"kind": "step", "at": 10, "value": [30, 30]}],
     }
     s = cf.scenario_from_spec(spec)
     np.testing.assert_allclose(np.asarray(s.tau), np.asarray(s1.tau), atol=1e-15)
     np.testing.assert_allclose(np.asarray(s.F), np.asarray(s1.F))
-    with pytest.raises(ValueError, match=r"scenario.force\[0\].kind"):
-        cf.scenario_from_spec({"steps": 5, "force": [{"kind": "jump"}]})
+    with pytest.raises(ValueError, match=r"scenario.force_mN\[0\].kind"):
+        cf.scenario_from_spec({"steps": 5, "force_mN": [{"kind": "jump"}]})
     with pytest.raises(ValueError, match="unknown key"):
         cf.scenario_from_spec({"steps": 5, "forces": []})
+    with pytest.raises(ValueError, match="'tau' is now .*tau_mNm"):  # a key says its unit
+        cf.scenario_from_spec({"steps": 5, "tau": []})
+    # the spatial robot's tensions, in N: the unit is the key's
+    tension = cf.scenario_from_spec({"steps": 3, "tension_N": [{"kind": "hold", "value": [1.0, 0.5]}]},
+                                    actuation="tension_N", load_dim=3)
+    np.testing.assert_array_equal(np.asarray(tension.tau), [[1.0, 0.5]] * 3)
 
 
 def _short_scenario():
     return cf.scenario_from_spec(
-        {"steps": 12, "tau": [{"kind": "hold", "value": [12, 6]}],
-         "force": [{"kind": "step", "at": 2, "value": [20, 10]}]}
+        {"steps": 12, "tau_mNm": [{"kind": "hold", "value": [12, 6]}],
+         "force_mN": [{"kind": "step", "at": 2, "value": [20, 10]}]}
     )
 
 
@@ -314,3 +320,38 @@ def test_static_load_map_rejects_bad_input():
         cf.compare_models([m, _linear(2, k=4)], np.zeros((3, 5)), Q)
     with pytest.raises(ValueError, match="prior must be K = 2"):
         cf.compare_models([m, _linear(2)], np.zeros((3, 5)), Q, prior=[1.0, -1.0])
+
+
+def test_repeated_calls_reuse_one_compiled_program():
+    """Compile once: a second call with the same structure (other values, another trial
+    count up to the compiled width, another static_from) lowers no program at all."""
+    filt = cf.PaperEKF(Q, SIGMA_F)
+    first = cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=4, seed=1)
+    with CountLowerings() as c:
+        again = cf.monte_carlo(ROBOT, _short_scenario(), cf.PaperEKF(Q * 2, SIGMA_F), Q, num_trials=8, seed=1)
+    assert c.count == 0
+    assert again.F_est.shape[0] == 8 and np.all(np.isfinite(again.F_est))
+    assert np.max(np.abs(again.F_est[:4] - first.F_est)) > 0  # another filter covariance: other numbers
+    with CountLowerings() as c:
+        cf.scenario_force_crlb(ROBOT, _short_scenario(), Q, 2)
+    with CountLowerings() as c2:
+        bound = cf.scenario_force_crlb(ROBOT, _short_scenario(), Q * 4, 5)
+    assert c.count > 0 and c2.count == 0
+    taus = np.asarray(_short_scenario().tau)[5:]
+    np.testing.assert_allclose(bound, cf.trajectory_force_crlb(ROBOT, taus, _short_scenario().F[-1], Q * 4), rtol=1e-12)
+    with pytest.raises(ValueError, match="static_from"):
+        cf.scenario_force_crlb(ROBOT, _short_scenario(), Q, 12)
+
+    models = [_linear(0), _linear(0)]
+    models[1] = cf.LinearForceModel(models[0].p0 + 0.1, models[0].J, models[0].C)
+    r = np.random.default_rng(3)
+    zs = jnp.asarray(r.normal(size=(6, 5)))
+    Qm = jnp.eye(5) * 0.1
+    cf.static_load_map(models[0], zs, Qm)
+    cf.compare_models(models, zs, Qm)
+    zs2, Qm2 = zs + 1.0, Qm * 2
+    with CountLowerings() as c:
+        est = cf.static_load_map(models[1], zs2, Qm2)
+        comparison = cf.compare_models(models, zs2, Qm)
+    assert c.count == 0
+    assert bool(est.ok) and np.isclose(float(np.sum(comparison.posterior)), 1.0)

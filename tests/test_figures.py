@@ -59,3 +59,26 @@ def test_plotting_functions_return_artists_on_the_given_axes():
     arts = cfp.plot_filter_run(ax2, robot, scenario, F, cov, steps=[0, 9])
     assert arts and all(a.axes is ax2 for a in arts)
     plt.close("all")
+
+
+def test_coinciding_true_loads_stay_visible():
+    """Fx = Fy (the paper's forces): both dashed true-load lines show, interleaved,
+    instead of the second hiding the first."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgb
+
+    import contforce.plot as cfp
+
+    T = 50
+    F_true = np.full((T, 2), 0.03)
+    fig, ax = plt.subplots(figsize=(4, 3), dpi=100)
+    cfp.plot_force_estimates(ax, np.full((T, 2), -0.05), F_true=F_true)  # estimates far away
+    ax.set_ylim(20, 40)
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3] / 255.0
+    plt.close(fig)
+    counts = [np.sum(np.all(np.abs(image - to_rgb(c)) < 0.08, axis=-1)) for c in ("tab:orange", "tab:purple")]
+    assert min(counts) > 0.3 * max(counts) > 0, counts

@@ -179,8 +179,8 @@ model = "linear-so3-test"
 
 [scenarios.hold]
 steps = 10
-tau = [{ kind = "hold", value = [200.0, 200.0, 200.0] }]
-force = [{ kind = "step", at = 3, value = [50.0, -30.0, 20.0] }]
+tau_mNm = [{ kind = "hold", value = [200.0, 200.0, 200.0] }]
+force_mN = [{ kind = "step", at = 3, value = [50.0, -30.0, 20.0] }]
 
 [defaults]
 scenario = "hold"

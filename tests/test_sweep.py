@@ -16,6 +16,8 @@ import time
 import numpy as np
 import pytest
 
+from helpers import CountLowerings
+
 pytestmark = pytest.mark.xdist_group("sweep")  # one worker: the tests share compilations
 
 
@@ -36,8 +38,8 @@ device_batch = 32
 
 [scenarios.short]
 steps = 100
-tau = [{ kind = "ramp", from = [12.0, 6.0], to = [4.0, 2.0] }]
-force = [{ kind = "step", at = 5, value = [20.0, -10.0] }]
+tau_mNm = [{ kind = "ramp", from = [12.0, 6.0], to = [4.0, 2.0] }]
+force_mN = [{ kind = "step", at = 5, value = [20.0, -10.0] }]
 
 [[case]]
 name = "grid"
@@ -58,7 +60,17 @@ def test_grid_config_expands_into_configurations(tmp_path, run_cli):
     out = tmp_path / "grid"
     status, _, err = run_cli("sweep", cfg, "--out", out)
     assert status == 0, err
+    # redirected (not a terminal): what it compiles, and progress lines instead of a bar
+    assert "compiling the PaperEKF trials" in err and "ready, and the first" in err
+    assert "contforce sweep: 32/32 trials (100 %)" in err
     rows = read_summary(out / "summary.csv")
+    # a rerun of the finished sweep prints its summary and computes (compiles) nothing
+    summary = (out / "summary.csv").read_bytes()
+    with CountLowerings() as c:
+        status, again, err = run_cli("sweep", cfg, "--out", out)
+    assert status == 0 and c.count == 0, err
+    assert "holds this sweep, finished" in again and "grid[average=4,position_sigma_mm=2.0]" in again
+    assert (out / "summary.csv").read_bytes() == summary
     assert [r["name"] for r in rows] == [
         "grid[average=1,position_sigma_mm=0.5]", "grid[average=1,position_sigma_mm=2.0]",
         "grid[average=4,position_sigma_mm=0.5]", "grid[average=4,position_sigma_mm=2.0]"]
@@ -423,3 +435,22 @@ def test_two_processes_write_what_one_process_writes(tmp_path, run_cli, subproce
     a, b = (xr.open_zarr(d / "results.zarr") for d in (one, two))
     for name in ("F_est", "F_cov", "ok", "F_true"):
         np.testing.assert_array_equal(a[name].values, b[name].values)
+
+
+def test_progress_lines_come_at_least_every_interval(capsys):
+    """Redirected output gets a progress line every `every` seconds from a background
+    thread, even while one long compiled call runs, and a last one at the end."""
+    import time
+
+    from contforce.apps.commands.sweep._run import ProgressLines
+
+    with ProgressLines(100, 20, enabled=True, every=0.05) as lines:
+        lines.describe("case")
+        time.sleep(0.3)  # one long call: no update meanwhile
+        lines.update(30)
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) >= 4 and all(line.startswith("contforce sweep: ") for line in err)
+    assert "20/100 trials (20 %)" in err[0] and "50/100 trials (50 %)" in err[-1] and "'case'" in err[-1]
+    with ProgressLines(10, 0, enabled=False, every=0.01):
+        time.sleep(0.05)
+    assert capsys.readouterr().err == ""

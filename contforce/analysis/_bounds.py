@@ -14,11 +14,12 @@ informations $\mathcal I_{F,t}$ add. Everything is differentiable in Q, τ, F an
 robot's parameters (J and C come from `jax.jacfwd`).
 """
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ..core import psd_solve, symmetrize
+from ..core import concrete, psd_solve, symmetrize
 
 
 def force_information(model, tau, F, Q) -> Float[Array, "d d"]:
@@ -41,17 +42,34 @@ def force_crlb(model, tau: ArrayLike, F: ArrayLike, Q: ArrayLike, num_measuremen
 
 
 def trajectory_force_crlb(model, taus: ArrayLike, F: ArrayLike, Q: ArrayLike):
-    """The bound (d, d) on a static force F seen over a trajectory τ_t (T, n), one
-    measurement per step with covariance Q and each step's τ_t unknown (measured)."""
-    infos = jax.vmap(lambda t: force_information(model, t, F, Q))(jnp.asarray(taus, dtype=float))
-    return symmetrize(jnp.linalg.inv(jnp.sum(infos, axis=0)))
+    """The bound (d, d), in N², on a static force F seen over a trajectory τ_t (T, n),
+    one measurement per step with covariance Q and each step's τ_t unknown (measured).
+    Compiled once per model structure and T."""
+    taus = jnp.asarray(taus, dtype=float)
+    return _trajectory_crlb(model, taus, jnp.asarray(F, dtype=float), jnp.asarray(Q, dtype=float),
+                            jnp.asarray(0))
 
 
 def scenario_force_crlb(model, scenario, Q, static_from: int):
-    """The trajectory bound for a scenario whose force is static from step
-    `static_from` to the end: uses τ_t and F over those steps."""
-    F = scenario.F[-1]
-    return trajectory_force_crlb(model, scenario.tau[static_from:], F, Q)
+    """The trajectory bound (d, d), in N² (its `cf.rms` is the RMS force σ, N), for a
+    scenario whose force is static from step `static_from` to the end: τ_t over those
+    steps and the final F. `static_from` is a traced value: one compiled program serves
+    every `static_from` and every scenario of the same length."""
+    T = scenario.tau.shape[0]
+    start = concrete(static_from)
+    if start is not None and not (start.shape == () and 0 <= int(start) < T):
+        raise ValueError(f"scenario_force_crlb: static_from must be a step in 0..{T - 1}, got {static_from!r}")
+    return _trajectory_crlb(model, jnp.asarray(scenario.tau, dtype=float), jnp.asarray(scenario.F[-1], dtype=float),
+                            jnp.asarray(Q, dtype=float), jnp.asarray(static_from))
+
+
+@eqx.filter_jit
+def _trajectory_crlb(model, taus, F, Q, start):
+    """The bound from the steps t >= `start` of `taus` (the others masked out)."""
+    infos = jax.vmap(lambda t: force_information(model, t, F, Q))(taus)
+    use = jnp.arange(taus.shape[0]) >= start
+    info = jnp.sum(jnp.where(use[:, None, None], infos, 0.0), axis=0)
+    return symmetrize(jnp.linalg.inv(info))
 
 
 def rms(cov) -> Array:

@@ -49,6 +49,9 @@ class ModelEntry:
       `grid` ranges and `grid_points`, the `allocation` configurations (config
       units), `mc_scenario`, `mc_trials` and `draw(model, τ, F, B, mm per mN,
       label) -> (figure, axes)`, the robot with the force bound B at its load.
+    - `log_limits(model) -> {column: (limit, mistake)}`: the largest plausible |value|
+      of a log column (SI) and the unit mistake a larger one suggests, which
+      `contforce estimate` checks before any work; None: no such checks.
     """
 
     name: str
@@ -60,6 +63,14 @@ class ModelEntry:
         "process_tau_sigma_mNm", 1e-3, 0.5, "recursive/iterated/unscented: τ random-walk σ per step (mN m)")
     scenarios: Mapping[str, Callable[[Any], Any]] = dataclasses.field(default_factory=dict)
     study: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    log_limits: Callable[[Any], Mapping[str, tuple[float, str]]] | None = None
+
+    @property
+    def scenario_actuation(self) -> str:
+        """The actuation's key in a `[scenarios]` table, its unit in its name: the
+        study's actuation (`tau_mNm`, `tension_N`), else tendon moments in mN m."""
+        name, unit, _ = self.study.get("actuation", ("tau", "mNm", 1e-3))
+        return f"{name}_{unit}"
 
 
 MODELS: dict[str, ModelEntry] = {}

@@ -13,10 +13,10 @@ class RESULTS(eqxi.Enumeration):
 
     Compare with `==` (works on traced and batched values), e.g.
     `sol.result == cf.RESULTS.successful`; `cf.RESULTS[sol.result]` gives the message
-    of a concrete (non-batched) result.
+    of a concrete (non-batched) result ("successful" for a success).
     """
 
-    successful = ""
+    successful = "successful"
     newton_max_steps_reached = (
         "contforce: the shooting solver's Newton iteration on u(0) did not converge "
         "within ShootingSolver.max_newton_steps. The load may be past a buckling "

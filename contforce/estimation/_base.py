@@ -57,9 +57,12 @@ class AbstractForceFilter(eqx.Module):
         """Consume one measurement; return `(new_state, FilterStep)`."""
 
 
+@eqx.filter_jit
 def run_filter(filt: AbstractForceFilter, model, zs: Float[Array, "T m"]) -> FilterStep:
     """Run a filter over measurements `zs` (T, m) with `lax.scan`; returns the
-    `FilterStep` of every step, stacked along a leading time axis."""
+    `FilterStep` of every step, stacked along a leading time axis. Compiled once per
+    filter type, model structure and shape of `zs` (`equinox.filter_jit`): another
+    filter covariance, robot parameter or measurement reuses the program."""
     state = filt.init(model, zs[0])
 
     def body(state, z):

@@ -82,7 +82,7 @@ def static_load_map(model, zs: Float[Array, "N m"], Q: Float[Array, "mt mt"], *,
     load on a strongly nonlinear model (an axial force near buckling) can make
     Gauss–Newton crawl along a curved valley."""
     check_model(model)
-    n, d = model.num_actuators, model.load_dim
+    d = model.load_dim
     space = model.measurement_space
     zs = jnp.asarray(zs, dtype=float)
     if zs.ndim == 1:
@@ -95,11 +95,20 @@ def static_load_map(model, zs: Float[Array, "N m"], Q: Float[Array, "mt mt"], *,
     check_covariance("static_load_map: Q", Q, space.dim)
     P_F0, F0 = as_matrix(P_F0, d), as_vector(F0, d)
     check_covariance("static_load_map: P_F0", P_F0, d)
+    return _static_load_map(model, zs, jnp.asarray(Q, dtype=float), P_F0, F0, int(max_iterations),
+                            jnp.asarray(tolerance, dtype=float))
+
+
+@eqx.filter_jit
+def _static_load_map(model, zs, Q, P_F0, F0, max_iterations: int, tolerance):
+    """The compiled part of `static_load_map`: one program per model structure, shape
+    of `zs` and `max_iterations`."""
+    n, d = model.num_actuators, model.load_dim
     k = n + d
     L_P = jnp.linalg.cholesky(symmetrize(P_F0))
-    problem = _MapProblem(model, zs, jnp.linalg.cholesky(symmetrize(jnp.asarray(Q, dtype=float))), L_P,
+    problem = _MapProblem(model, zs, jnp.linalg.cholesky(symmetrize(Q)), L_P,
                           jnp.zeros((k, k)).at[n:, n:].set(jsl.cho_solve((L_P, True), jnp.eye(d))), F0)
-    best, result = _levenberg_marquardt(problem, int(max_iterations), tolerance)
+    best, result = _levenberg_marquardt(problem, max_iterations, tolerance)
     return _estimate(problem, best, result)
 
 
@@ -245,21 +254,29 @@ def compare_models(models: Sequence, zs: Float[Array, "N m"], Q: Float[Array, "m
             raise ValueError(f"compare_models: prior must be K = {K} non-negative weights, got {prior.tolist()}")
         log_prior = jnp.log(jnp.asarray(prior / prior.sum()))
 
-    def one(model):
-        return static_load_map(model, zs, Q, **map_options)
-
     arrays = [eqx.filter(m, eqx.is_array) for m in models]
     statics = [eqx.filter(m, eqx.is_array, inverse=True) for m in models]
     same = all(jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(arrays[0]) for a in arrays) and all(
         eqx.tree_equal(s, statics[0]) is True for s in statics)
-    if same:
+    if same:  # one vmapped program over the candidates
         stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *arrays)
-        estimates = jax.vmap(lambda a: one(eqx.combine(a, statics[0])))(stacked)
+        estimates = _map_stacked(stacked, statics[0], zs, Q, map_options)
     else:
-        each = [one(m) for m in models]
+        each = [static_load_map(m, zs, Q, **map_options) for m in models]
         estimates = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *each)
+    log_ev, posterior = _posterior(estimates, log_prior)
+    return ModelComparison(log_ev, posterior, estimates)
+
+
+@eqx.filter_jit
+def _map_stacked(stacked, static, zs, Q, map_options):
+    """Each candidate's static-load MAP, vmapped over the candidates' stacked arrays."""
+    return jax.vmap(lambda a: static_load_map(eqx.combine(a, static), zs, Q, **map_options))(stacked)
+
+
+@eqx.filter_jit
+def _posterior(estimates, log_prior):
     usable = estimates.ok | (estimates.result == RESULTS.map_failed)
     log_ev = jnp.where(usable & jnp.isfinite(estimates.log_evidence), estimates.log_evidence, -jnp.inf)
     logits = log_ev + log_prior
-    posterior = jnp.exp(logits - jax.scipy.special.logsumexp(logits))
-    return ModelComparison(log_ev, posterior, estimates)
+    return log_ev, jnp.exp(logits - jax.scipy.special.logsumexp(logits))

@@ -151,6 +151,10 @@ class PlanarTendonRobot(AbstractForceModel):
                 last_at_tip = False
         self.has_free_tip_segment = not last_at_tip
 
+    def __repr__(self) -> str:
+        """The robot with its parameters' values (SI), not only their shapes."""
+        return eqx.tree_pformat(self, short_arrays=False)
+
     @property
     def num_tendons(self) -> int:
         """The number of tendons (actuators), i.e. the length of `tau`."""

@@ -11,4 +11,4 @@ from ._montecarlo import (
 )
 from ._selection import SelectionResult as SelectionResult, selection_monte_carlo as selection_monte_carlo
 from ._measurements import simulate_measurements as simulate_measurements, true_measurements as true_measurements
-from ._scenarios import scenario_from_spec as scenario_from_spec
+from ._scenarios import scenario_from_spec as scenario_from_spec, scenario_keys as scenario_keys

@@ -89,11 +89,12 @@ def monte_carlo(
     `Q_sensor/num_average`); `seed`; `batch_size` trials brought back to the host at a
     time (bounds memory). `device_batch`: trials per compiled call, the last call
     padded; trial i's numbers then depend only on (seed, i) and `device_batch`, bitwise,
-    whatever `batch_size` and `num_trials`. With the default None each call takes
-    `batch_size` trials (the last one fewer): trial i's noise still depends only on
-    (seed, i), but XLA may round the last bit differently at another batch width.
-    Wider calls are faster on a CPU. `converge_threshold` (N) for the time-to-converge
-    metric.
+    whatever `batch_size` and `num_trials`. With the default None a call takes the
+    smallest power of two of trials, at least 8, that holds a batch (at most
+    `batch_size`), the last call padded: the calls of any `num_trials` up to a width
+    reuse its compiled program, and trial i's noise depends only on (seed, i) (XLA may
+    round the last bit differently at another width). Wider calls are faster on a CPU.
+    `converge_threshold` (N) for the time-to-converge metric.
     """
     if num_trials < 1 or batch_size < 1 or num_average < 1 or (device_batch is not None and device_batch < 1):
         raise ValueError("num_trials, batch_size, device_batch and num_average must be positive integers")
@@ -108,17 +109,26 @@ def monte_carlo(
     average = jnp.asarray(num_average, dtype=float)
     for start in range(0, num_trials, batch_size):
         stop = min(start + batch_size, num_trials)
-        width = stop - start if device_batch is None else device_batch
+        width = _call_width(stop - start, batch_size) if device_batch is None else device_batch
         calls = [run_trials(filt, robot, z_true, Q_sensor, average, seed, jnp.arange(s, s + width))
                  for s in range(start, stop, width)]  # dispatched asynchronously
+        calls = [(out.F_mean, out.F_cov, out.ok) for out in calls]  # `ok` on the device, at the call's width
         for s, out in zip(range(start, stop, width), jax.device_get(calls)):
-            parts.append(jax.tree_util.tree_map(lambda a: a[: min(width, stop - s)], out))
-    F_est = np.concatenate([p.F_mean for p in parts])
-    F_cov = np.concatenate([p.F_cov for p in parts])
-    ok = np.concatenate([p.ok for p in parts])
+            parts.append([a[: min(width, stop - s)] for a in out])
+    F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
     F_true = np.asarray(scenario.F)
     error = F_est - F_true[None]
     return MonteCarloResult(F_est, F_cov, F_true, error, ok, summarize(error, F_cov, ok, converge_threshold))
+
+
+def _call_width(trials: int, batch_size: int) -> int:
+    """The trials per compiled call for a batch of `trials`: the smallest power of two
+    of at least 8 that holds them, capped at `batch_size` (a few widths, each compiled
+    once, serve every batch)."""
+    width = 8
+    while width < trials:
+        width *= 2
+    return min(width, max(batch_size, trials))
 
 
 class ErrorStatistics:

@@ -9,9 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 from ..core import Scenario
 
-MNM = 1e-3
-MN = 1e-3
-
 
 _PROFILE_KEYS = {
     "hold": {"value"},
@@ -56,32 +53,63 @@ def _profile(spec: Mapping[str, Any], t: np.ndarray, width: int, where: str) -> 
     return vec("amplitude") * np.sin(2 * np.pi * t / period + float(spec.get("phase", 0.0)))[:, None]
 
 
-def scenario_from_spec(spec: Mapping[str, Any], num_tendons: int = 2, load_dim: int = 2) -> Scenario:
-    """Build a scenario from plain data (e.g. a TOML table), without code changes.
+#: SI per unit of a scenario table's profile values, by the unit its key ends in.
+UNITS = {"mNm": 1e-3, "Nm": 1.0, "mN": 1e-3, "N": 1.0}
+_RENAMED = {"tau": "the actuation's key with its unit (tau_mNm for tendon moments, tension_N for tensions)",
+            "force": "force_mN"}
 
-    `spec = {"name": ..., "steps": T, "tau": [profile, ...], "force": [profile, ...]}`;
-    each list of profiles is summed, with `num_tendons` actuator and `load_dim` load
-    components (a model's `num_actuators` and `load_dim`). Profiles (values in mN m
-    for τ, mN for F):
+
+def scenario_keys(actuation: str = "tau_mNm", load: str = "force_mN") -> dict:
+    """The keys of a scenario table, `{key: (type, default, meaning)}`: `steps` and the
+    lists of actuation and load profiles, whose names end in their unit."""
+    a_unit, l_unit = actuation.rsplit("_", 1)[-1], load.rsplit("_", 1)[-1]
+    return {
+        "steps": (int, None, "the number of steps (required)"),
+        actuation: (list, [], f"actuation profiles, summed; values in {_spelled(a_unit)} per actuator"),
+        load: (list, [], f"load profiles, summed; values in {_spelled(l_unit)} per load component "
+                         "(a wrench's moment components in mN m)"),
+    }
+
+
+def _spelled(unit: str) -> str:
+    return {"mNm": "mN m", "Nm": "N m"}.get(unit, unit)
+
+
+def scenario_from_spec(spec: Mapping[str, Any], num_tendons: int = 2, load_dim: int = 2, *,
+                       actuation: str = "tau_mNm", load: str = "force_mN") -> Scenario:
+    """Build an SI `cf.Scenario` from plain data in config units (e.g. a TOML table).
+
+    `spec = {"name": ..., "steps": T, actuation: [profile, ...], load: [profile, ...]}`,
+    where the keys `actuation` (default `"tau_mNm"`: tendon moments in mN m; the
+    spatial robot's `"tension_N"`) and `load` (default `"force_mN"`) end in the unit
+    of their values (`mNm`, `Nm`, `mN` or `N`). Each list of profiles is summed, with
+    `num_tendons` actuator and `load_dim` load components (a model's `num_actuators`
+    and `load_dim`). Profiles:
     `{"kind": "hold", "value": [..]}`, `{"kind": "step", "at": t, "value": [..]}`,
     `{"kind": "ramp", "from": [..], "to": [..], "start": t0, "stop": t1}` (held
     outside [t0, t1]), `{"kind": "sinusoid", "amplitude": [..], "period": steps,
     "phase": rad}`. Example, paper test 1:
-    `{"steps": 100, "tau": [{"kind": "ramp", "from": [12, 6], "to": [-12, -6]}],
-    "force": [{"kind": "step", "at": 10, "value": [30, 30]}]}`.
+    `{"steps": 100, "tau_mNm": [{"kind": "ramp", "from": [12, 6], "to": [-12, -6]}],
+    "force_mN": [{"kind": "step", "at": 10, "value": [30, 30]}]}`.
     """
-    unknown = set(spec) - {"name", "steps", "tau", "force"}
+    for key in (actuation, load):
+        if key.rsplit("_", 1)[-1] not in UNITS or "_" not in key:
+            raise ValueError(f"scenario: the key {key!r} must end in its unit, one of {', '.join(UNITS)}")
+    renamed = [k for k in spec if k in _RENAMED and k not in (actuation, load)]
+    if renamed:
+        raise ValueError(f"scenario: {renamed[0]!r} is now {_RENAMED[renamed[0]]}: a key says its unit")
+    unknown = set(spec) - {"name", "steps", actuation, load}
     if unknown:
-        raise ValueError(f"scenario: unknown key(s) {sorted(unknown)}")
+        raise ValueError(f"scenario: unknown key(s) {sorted(unknown)} (known: steps, {actuation}, {load})")
     steps = spec.get("steps")
     if not isinstance(steps, int) or steps < 1:
         raise ValueError(f"scenario.steps must be a positive integer, got {steps!r}")
     t = np.arange(steps)
     name = str(spec.get("name", "scenario"))
     out = {}
-    for key, width, unit in (("tau", num_tendons, MNM), ("force", load_dim, MN)):
+    for key, width in ((actuation, num_tendons), (load, load_dim)):
         total = np.zeros((steps, width))
         for i, prof in enumerate(spec.get(key, [])):
             total = total + _profile(prof, t, width, f"scenario.{key}[{i}]")
-        out[key] = total * unit
-    return Scenario(jnp.asarray(out["tau"]), jnp.asarray(out["force"]), name=name)
+        out[key] = total * UNITS[key.rsplit("_", 1)[-1]]
+    return Scenario(jnp.asarray(out[actuation]), jnp.asarray(out[load]), name=name)

@@ -189,6 +189,10 @@ class SpatialTendonRobot(AbstractForceModel):
             kirchhoff=self.kirchhoff,
         )
 
+    def __repr__(self) -> str:
+        """The robot with its parameters' values (SI), not only their shapes."""
+        return eqx.tree_pformat(self, short_arrays=False)
+
     @property
     def weight_per_length(self) -> Float[Array, "3"]:
         """ρ A g + the distributed force (N/m, world)."""

@@ -10,7 +10,8 @@ one row per measurement, in time order: the measured tip pose and actuator value
 quaternion), T1…Tn (N)). Every problem is reported with its line number (the
 header is line 1), and nothing is silently dropped: a missing column, a cell that is
 not a number, a NaN or empty cell, or a time that does not increase is an error.
-Columns beyond these are reported and not used.
+Columns beyond these are reported and not used. Values that cannot be SI (a log in
+mm, mN m, degrees or milliseconds) are refused before any work (`check_plausible`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import numpy as np
 
 from .. import (
     MATRIX_KEYS, Case, ConfigError, atomic_write, case_keys, check_case_value, matrix, parse_robot, parse_toml,
-    build_model, reject_unknown, resolve_case, table)
+    build_model, model_entry, reject_unknown, resolve_case, table)
 
 
 class LogError(ValueError):
@@ -107,6 +108,26 @@ def read_log(path: str | Path, columns: list[str], space=None):
             raise LogError(f"{name} line {i + 2}: t = {t[i]!r} does not come after the previous row's "
                            f"t = {t[i - 1]!r}; rows must be in increasing time order")
     return t, data, extra
+
+
+def check_plausible(name: str, t, z, columns: list[str], limits) -> None:
+    """Refuse a log whose values cannot be in SI units (a `LogError` naming the column,
+    the value and the likely unit mistake): `limits` `{column: (largest |value|,
+    mistake)}` (the model entry's `log_limits`), and a time column whose median step
+    exceeds 2 s (slower than any pose sensor: a log in milliseconds)."""
+    for j, col in enumerate(columns):
+        if col not in limits:
+            continue
+        limit, mistake = limits[col]
+        row = int(np.argmax(np.abs(z[:, j])))
+        if abs(z[row, j]) > limit:
+            raise LogError(f"{name} line {row + 2}, column {col!r}: {z[row, j]!r} is beyond what the robot "
+                           f"can reach or carry (|{col}| <= {limit:.4g} SI): {mistake}")
+    if t is not None and len(t) > 1:
+        step = float(np.median(np.diff(t)))
+        if step > 2.0:
+            raise LogError(f"{name}, column 't': the median time step is {step:g}, more than 2 s: a log in "
+                           "milliseconds? t must be in seconds")
 
 
 def estimate_from_log(robot, filt, z):
@@ -217,7 +238,11 @@ def run(args: argparse.Namespace) -> int:
 
     config = parse_estimate_config(read_text(args.config), source=args.config or "", filter=args.filter)
     robot = build_model(config.robot)
-    t, z, extra = read_log(args.log, log_columns(robot), robot.measurement_space)
+    columns = log_columns(robot)
+    t, z, extra = read_log(args.log, columns, robot.measurement_space)
+    entry = model_entry(config.robot.get("model", "planar"))
+    if entry.log_limits is not None:
+        check_plausible(str(args.log), t, z, columns, entry.log_limits(robot))
     if extra:
         print(f"contforce: note: not using column(s) {', '.join(extra)} of {args.log}", file=sys.stderr)
     out = check_out_dir(args.out)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 import numpy as np
 
@@ -13,14 +14,20 @@ PARSER = dict(help="tip pose, J and C of the paper's robot (default)")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--tau", type=float, nargs="+", default=[12.0, 6.0],
+    p.add_argument("--tau-mNm", type=float, nargs="+", default=[12.0, 6.0], metavar="TAU",
                    help="tendon moments in mN m (default: 12 6, the paper's Fig. 3)")
-    p.add_argument("--force", type=float, nargs=2, default=[0.0, 0.0], metavar=("FX", "FY"),
+    p.add_argument("--force-mN", type=float, nargs=2, default=[0.0, 0.0], metavar=("FX", "FY"),
                    help="tip force in mN (default: 0 0)")
-    p.add_argument("--moment", type=float, default=0.0, help="tip moment in mN m (default 0)")
+    p.add_argument("--moment-mNm", type=float, default=0.0, metavar="M", help="tip moment in mN m (default 0)")
     p.add_argument("--length", type=float, default=0.242, help="backbone length in m")
     p.add_argument("--diameter", type=float, default=0.8e-3, help="backbone diameter in m")
     p.add_argument("--youngs-modulus", type=float, default=210e9, help="Young's modulus in Pa")
+    for old in _RENAMED:  # the flags' former names, refused with the new one
+        p.add_argument(old, nargs="*", default=None, help=argparse.SUPPRESS)
+
+
+#: Former flag names (without a unit) and the names that replaced them.
+_RENAMED = {"--tau": "--tau-mNm", "--force": "--force-mN", "--moment": "--moment-mNm"}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,15 +35,23 @@ def run(args: argparse.Namespace) -> int:
 
     import contforce as cf
 
+    for old, new in _RENAMED.items():
+        if getattr(args, old.lstrip("-")) is not None:
+            print(f"contforce: {old} is now {new} (the unit is in the name)", file=sys.stderr)
+            return 2
     robot = cf.PlanarTendonRobot(
         length=args.length, diameter=args.diameter, youngs_modulus=args.youngs_modulus
     )
-    if len(args.tau) != robot.num_tendons:
-        print(f"contforce: --tau needs {robot.num_tendons} values (mN m)", file=sys.stderr)
+    if len(args.tau_mNm) != robot.num_tendons:
+        print(f"contforce: --tau-mNm needs {robot.num_tendons} values (mN m)", file=sys.stderr)
         return 2
-    tau = jnp.asarray(args.tau) * 1e-3
-    F = jnp.asarray(args.force) * 1e-3
-    p, J, C, sol = robot.tip_pose_and_jacobians(tau, F, moment=args.moment * 1e-3)
+    tau = jnp.asarray(args.tau_mNm) * 1e-3
+    F = jnp.asarray(args.force_mN) * 1e-3
+    print("contforce: solving the rod with its J and C (compiling on a first run; later runs load the "
+          "compiled program from the cache) ...", file=sys.stderr, flush=True)
+    began = time.perf_counter()
+    p, J, C, sol = robot.tip_pose_and_jacobians(tau, F, moment=args.moment_mNm * 1e-3)
+    print(f"contforce: ... solved in {time.perf_counter() - began:.1f} s", file=sys.stderr, flush=True)
     if not bool(sol.converged):
         print(f"contforce: {cf.RESULTS[sol.result]}", file=sys.stderr)
         return 1
@@ -45,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
     print("contforce: planar tendon robot (Rucker & Webster 2011)")
     print(f"  L = {float(robot.length) * 1e3:.1f} mm, EI = {float(robot.EI):.6e} N m^2, "
           f"tendons end at {np.asarray(robot.tendon_terminations) * 1e3} mm")
-    print(f"  tau = {np.asarray(args.tau)} mN m, F = {np.asarray(args.force)} mN, "
-          f"M = {args.moment} mN m")
+    print(f"  tau = {np.asarray(args.tau_mNm)} mN m, F = {np.asarray(args.force_mN)} mN, "
+          f"M = {args.moment_mNm} mN m")
     print(f"  Newton iterations: {int(sol.num_steps)}, u(0) = {float(sol.u0):.9f} 1/m")
     print()
     print(f"tip pose p = [x, y, theta] = [{p[0] * 1e3:.6f} mm, {p[1] * 1e3:.6f} mm, "

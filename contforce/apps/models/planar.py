@@ -27,6 +27,17 @@ def _draw_planar_bound(robot, tau, F, B, scale, label):
     return fig, ax
 
 
+def _log_limits(robot) -> dict:
+    """What a log of the planar robot can plausibly hold (SI): the tip within 1.5 robot
+    lengths of the base, the angle within two turns, and tendon moments that would bend
+    the unloaded rod through at most two full turns (4π EI / L)."""
+    L, EI = float(robot.length), float(robot.EI)
+    tau_max = 4 * math.pi * EI / L
+    return {"x": (1.5 * L, "a log in mm? positions are in m"), "y": (1.5 * L, "a log in mm? positions are in m"),
+            "theta": (4 * math.pi, "a log in degrees? angles are in rad"),
+            **{name: (tau_max, "a log in mN m? tendon moments are in N m") for name in robot.actuator_names}}
+
+
 def planar_entry() -> ModelEntry:
     from contforce.planar import PlanarTendonRobot, paper_test1, paper_test2
 
@@ -59,4 +70,5 @@ def planar_entry() -> ModelEntry:
         study=dict(actuation=("tau", "mNm", MNM), configuration=[12.0, 6.0], grid=([-15.0, 15.0], [-15.0, 15.0]),
                    grid_points=31, allocation=[[12.0, 6.0], [6.0, 3.0], [-6.0, -3.0], [-12.0, -6.0]],
                    mc_scenario="test2", draw=_draw_planar_bound),
+        log_limits=_log_limits,
     )

@@ -107,6 +107,22 @@ def _scenarios():
             "disc-load": lambda model: disc_load(model)}
 
 
+def _log_limits(robot) -> dict:
+    """What a log of the spatial robot can plausibly hold (SI): backbone points within
+    1.5 robot lengths of the base, and tensions that would bend the unloaded rod
+    through at most two full turns (4π EI / (r L), r the largest tendon offset at the
+    base)."""
+    L = float(robot.length)
+    EI = float(np.min(np.diag(np.asarray(robot.K_bt))[:2]))
+    r = max(float(np.linalg.norm(np.asarray(t.routing(0.0)[0])[:2])) for t in robot.tendons)
+    limits = {name: (1.5 * L, "a log in mm? positions are in m") for name in robot.output_space.coordinate_names
+              if name[:1] in "xyz" and name[1:].isdigit() or name in ("x", "y", "z")}
+    if r > 0:
+        limits.update({name: (4 * math.pi * EI / (r * L), "a log in mN? tensions are in N")
+                       for name in robot.actuator_names})
+    return limits
+
+
 def spatial_entry() -> ModelEntry:
     from contforce.spatial import SpatialTendonRobot
 
@@ -152,4 +168,5 @@ def spatial_entry() -> ModelEntry:
                    grid=([0.0, 2.5], [0.0, 2.5]), grid_points=21,
                    allocation=[[1.5, 0.5, 0.0, 0.5], [1.0, 0.5, 0.5, 0.5], [0.5, 0.5, 1.0, 0.5], [0.0, 0.5, 1.5, 0.5]],
                    mc_scenario="spatial-test2", mc_trials=0, draw=_draw_bound),
+        log_limits=_log_limits,
     )

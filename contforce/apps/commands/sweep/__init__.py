@@ -3,6 +3,7 @@
 from ._config import (
     CASE_KEYS as CASE_KEYS,
     ConfigError as ConfigError,
+    SWEEP_KEYS as SWEEP_KEYS,
     SweepConfig as SweepConfig,
     build_robot as build_robot,
     default_config_text as default_config_text,

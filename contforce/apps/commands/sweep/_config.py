@@ -1,6 +1,7 @@
 """Sweep configuration: a TOML file, validated whole before any work starts.
 
-Every key is documented in docs/lab-notes.md ("Sweep configuration"). A list given for a
+Every key is listed in the documentation's configuration reference (generated from
+the registry by `contforce.apps._reference`). A list given for a
 scalar case key expands into a grid. Errors are `ConfigError`s whose message names
 the offending key (the CLI prints it on one line and exits with status 2). The robot
 table, the model's sensor keys, the filters and their defaults come from the
@@ -172,7 +173,8 @@ def build_scenario(robot: dict, name: str, spec: dict | None, model):
     presets = model_entry(robot.get("model", "planar")).scenarios
     if spec is None and name in presets:
         return presets[name](model)
-    return scenario_from_spec({"name": name, **spec}, num_tendons=model.num_actuators, load_dim=model.load_dim)
+    return scenario_from_spec({"name": name, **spec}, num_tendons=model.num_actuators, load_dim=model.load_dim,
+                              actuation=model_entry(robot.get("model", "planar")).scenario_actuation)
 
 
 def case_scenario(config: SweepConfig, case: Case, model):
@@ -182,5 +184,5 @@ def case_scenario(config: SweepConfig, case: Case, model):
     return build_scenario(config.robot, name, config.scenarios.get(name), model)
 
 
-#: The case keys of the default (planar) robot (documented in docs/lab-notes.md).
+#: The case keys of the default (planar) robot.
 CASE_KEYS = case_keys({})

@@ -25,6 +25,9 @@ from __future__ import annotations
 import csv
 import functools
 import io
+import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -55,20 +58,13 @@ SUMMARY_METRICS = (
 
 
 @functools.cache
-def _compiled_helpers():
-    """The compiled functions `Prepared` uses, built once per process: the noise-free
-    measurements of a scenario, and each step's information about a static force."""
+def _compiled_measurements():
+    """The noise-free measurements of a scenario, compiled once per process."""
     import equinox as eqx
-    import jax
 
-    from contforce.analysis import force_information
     from contforce.simulation import true_measurements
 
-    measure = eqx.filter_jit(true_measurements)
-    informations = eqx.filter_jit(
-        lambda robot, taus, F, Q: jax.vmap(
-            lambda t: force_information(robot, t, F, Q))(taus))
-    return measure, informations
+    return eqx.filter_jit(true_measurements)
 
 
 class Prepared:
@@ -79,8 +75,9 @@ class Prepared:
     def __init__(self, config: SweepConfig, *, bounds: bool = True):
         import jax.numpy as jnp
 
-        # the information of each step about the final (static) force; summed below
-        measure, informations = _compiled_helpers()
+        from contforce.analysis import scenario_force_crlb
+
+        measure = _compiled_measurements()
 
         self.config = config
         self.robot = build_robot(config)
@@ -99,8 +96,8 @@ class Prepared:
             static_from = int(changes[-1] + 1) if changes.size else 0
             crlb = None
             if bounds:
-                info = np.asarray(informations(self.robot, scenario.tau, scenario.F[-1], jnp.asarray(Q / average)))
-                crlb = float(np.sqrt(np.trace(np.linalg.inv(info[static_from:].sum(axis=0)))))
+                bound = scenario_force_crlb(self.robot, scenario, jnp.asarray(Q / average), static_from)
+                crlb = float(np.sqrt(np.trace(np.asarray(bound))))
             self.items.append(dict(
                 case=case, scenario=scenario, z_true=z_true, Q=Q, average=average,
                 filter=build_filter(case.params, Q / average, self.robot, case.Sigma_F), crlb=crlb,
@@ -137,8 +134,17 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
         echo, progress = (lambda *a, **k: None), False
     if merge and processes == 1 and not (out / STORE).exists():  # refuse at once (below: process 0's turn)
         raise ConfigError(f"--merge: {str(out)!r} holds no results of a sweep yet; run its parts (--part I/N) first")
+    if processes == 1 and part is None and not merge:
+        rows = _finished_summary(out, config)
+        if rows is not None:
+            echo(f"contforce sweep: {str(out)!r} holds this sweep, finished: its summary")
+            echo(format_table(rows))
+            return rows
     devices = _devices(devices, processes)
+    started = time.perf_counter()
     prepared = Prepared(config, bounds=writer)
+    echo(f"contforce sweep: configurations prepared (scenarios solved, bounds) in "
+         f"{time.perf_counter() - started:.1f} s")
     store = SweepStore(out, config, [it["scenario"].num_steps for it in prepared.items],
                        [np.asarray(it["scenario"].F) for it in prepared.items], prepared.robot.load_names)
     every = [(c, k) for c in range(len(prepared.items)) for k in range(store.num_chunks)]
@@ -164,6 +170,32 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
              "still missing: the last part to finish, or --merge, writes the summary")
         return []
     return _finish(store, prepared, out, echo)
+
+
+def _finished_summary(out: Path, config: SweepConfig) -> list[dict] | None:
+    """The summary rows of DIR if it holds this very sweep, every chunk done and the
+    summary written (a rerun of a finished sweep then computes nothing); else None.
+    A different sweep in DIR raises the `ConfigError` that refuses it."""
+    store = SweepStore(out, config, [], [], ())
+    summary = out / "summary.csv"
+    if not store.check_compatible() or not summary.exists():
+        return None
+    if not all(store.is_done(c, k) for c in range(len(config.cases)) for k in range(store.num_chunks)):
+        return None
+    with open(summary, newline="") as f:
+        rows = [{key: _parse_cell(value) for key, value in row.items()} for row in csv.DictReader(f)]
+    return rows if len(rows) == len(config.cases) else None
+
+
+def _parse_cell(text: str):
+    if text == "":
+        return None
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def _devices(devices, processes: int) -> list:
@@ -234,25 +266,87 @@ def _run_chunks(config, prepared, store, todo, devices, progress, writer: bool, 
     seed = config.sweep["seed"]
     total = store.num_trials * len(prepared.items)
     done = total - sum(np.subtract(*store.chunk_range(k)[::-1]) for _, k in todo)
-    bar = tqdm(total=total, initial=done, unit="trial", disable=None if progress is None else not progress,
+    terminal = sys.stderr.isatty()
+    show = writer and (progress if progress is not None else True)
+    bar = tqdm(total=total, initial=done, unit="trial", disable=not (show and terminal),
                dynamic_ncols=True, desc="sweep")
-    with bar:
+    lines = ProgressLines(total, done, enabled=show and not terminal)
+    compiled = set()  # the (filter type, shape) programs already run once here
+    with bar, lines:
         for c, k in todo:
             item = prepared.items[c]
             bar.set_description(item["case"].name)
+            lines.describe(item["case"].name)
             t0, t1 = store.chunk_range(k)
             parts = []
             for start in range(t0, t1, per_call):
+                key = (type(item["filter"]).__name__, item["z_true"].shape)
+                first = key not in compiled
+                if first and show:
+                    print(f"contforce sweep: compiling the {key[0]} trials of {item['case'].name!r} "
+                          "(loaded from the compilation cache if an earlier run compiled them) ...",
+                          file=sys.stderr, flush=True)
+                began = time.perf_counter()
                 idx = jax.device_put(np.arange(start, start + per_call), sharding)
                 res = run_trials(item["filter"], prepared.robot, item["z_true"], jnp.asarray(item["Q"]),
                                  jnp.asarray(float(item["average"])), seed, idx)
                 res = _gather((res.F_mean, res.F_cov, res.ok), processes)
+                if first:
+                    compiled.add(key)
+                    if show:
+                        print(f"contforce sweep: ... ready, and the first {per_call} trials run, in "
+                              f"{time.perf_counter() - began:.1f} s", file=sys.stderr, flush=True)
                 take = min(per_call, t1 - start)
                 parts.append([r[:take] for r in res])
                 bar.update(take)
+                lines.update(take)
             if writer:
                 F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
                 store.write_chunk(c, k, F_est, F_cov, ok)
+
+
+class ProgressLines:
+    """Progress for a log file (output not a terminal): a line on stderr at least every
+    `every` seconds while the sweep runs (trials done, their rate, the time left), from
+    a background thread, so that a long compiled call still shows the run is alive."""
+
+    def __init__(self, total: int, done: int, *, enabled: bool, every: float = 20.0):
+        self.total, self.done, self.enabled, self.every = total, done, enabled, every
+        self.name = ""
+        self._start_done = done
+        self._stop = threading.Event()
+        self._thread = None
+
+    def describe(self, name: str) -> None:
+        self.name = name
+
+    def update(self, n: int) -> None:
+        self.done += n
+
+    def line(self) -> str:
+        elapsed = time.perf_counter() - self._t0
+        new = self.done - self._start_done
+        rate = new / elapsed if elapsed > 0 else 0.0
+        left = f", about {(self.total - self.done) / rate:.0f} s left" if rate > 0 else ""
+        return (f"contforce sweep: {self.done}/{self.total} trials ({100 * self.done / max(self.total, 1):.0f} %), "
+                f"{rate:.1f} trials/s{left}; at {self.name!r}, {elapsed:.0f} s in")
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.every):
+            print(self.line(), file=sys.stderr, flush=True)
+
+    def __enter__(self):
+        self._t0 = time.perf_counter()
+        if self.enabled:
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            print(self.line(), file=sys.stderr, flush=True)
 
 
 def _gather(arrays, processes: int):
