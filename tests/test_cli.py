@@ -35,3 +35,22 @@ def test_loaded_model_and_bad_input(run_cli):
     assert status == 2 and "--tau-mNm" in err
     status, _, err = run_cli("model", "--tau", "12", "6")  # the former name, without its unit
     assert status == 2 and "--tau is now --tau-mNm" in err
+
+
+def test_the_compilation_cache_directory(monkeypatch, tmp_path):
+    """The commands keep compiled programs in the user's cache directory unless told
+    otherwise (a cache JAX already has is left alone: the tests' own, here)."""
+    import jax
+
+    from contforce.apps.cli import compilation_cache_dir, use_compilation_cache
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.delenv("CONTFORCE_COMPILATION_CACHE", raising=False)
+    assert compilation_cache_dir() == str(tmp_path / "contforce" / "jax")
+    monkeypatch.setenv("CONTFORCE_COMPILATION_CACHE", "0")
+    assert compilation_cache_dir() is None
+    monkeypatch.setenv("CONTFORCE_COMPILATION_CACHE", str(tmp_path / "mine"))
+    assert compilation_cache_dir() == str(tmp_path / "mine")
+    before = jax.config.jax_compilation_cache_dir
+    use_compilation_cache()
+    assert jax.config.jax_compilation_cache_dir == before and before

@@ -11,7 +11,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.stats import chi2
 
 from ..core import check_covariance
 from ..core import check_model
@@ -152,6 +151,8 @@ class ErrorStatistics:
         sq = np.sum(error**2, axis=-1)
         safe_cov = np.where(ok[..., None, None], F_cov, np.eye(F_cov.shape[-1]))
         m2 = np.einsum("ntI,ntIJ,ntJ->nt", error, np.linalg.inv(safe_cov), error)
+        from scipy.stats import chi2  # here, not at import: scipy.stats takes most of a second to import
+
         d = self._dim = error.shape[-1]
         in1, in3 = chi2.ppf([P_1SIGMA, P_3SIGMA], d)
         sums = np.stack([
@@ -168,6 +169,8 @@ class ErrorStatistics:
         self._ttc.append(np.where(tail.any(axis=1), np.argmax(tail, axis=1), -1))
 
     def metrics(self) -> dict:
+        from scipy.stats import chi2
+
         sq, m2, in1, in3, count = self._sums
         ttc = np.concatenate(self._ttc)
         N, T = ttc.size, count.size

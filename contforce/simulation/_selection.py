@@ -20,7 +20,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.stats import norm
 
 from ..core import check_covariance
 from ..core import check_model
@@ -126,6 +125,8 @@ def selection_monte_carlo(
             truth_posterior[k, start:start + len(picked)] = post[:, k]
             failures[k] += int(np.sum(~ok[:, k]))
             F_est[k, start:start + len(picked)] = F[:, k]
+    from scipy.stats import norm  # here, not at import (slow to import)
+
     with np.errstate(invalid="ignore"):
         accuracy = np.where(np.isin(np.arange(K), truths), np.diag(confusion) / N, np.nan)
         rivals = np.where(np.eye(K, dtype=bool), 0.0, norm.cdf(-np.sqrt(separation) / 2))
