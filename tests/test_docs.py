@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.xdist_group("docs")  # one worker: the pages' examples share compiled programs
+
 ROOT = Path(__file__).resolve().parent.parent
 #: The pages whose code blocks a newcomer runs (the lab notes are history, not a guide).
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs" / "guide").glob("*.md"))]

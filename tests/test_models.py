@@ -232,3 +232,12 @@ def test_contforce_sweep_on_the_so3_model(tmp_path, run_cli):
     cfg.write_text(bad)
     status, _, err = run_cli("sweep", cfg, "--out", tmp_path / "bad")
     assert status == 2 and "sensor_covariance_x" in err
+
+
+def test_reprs_show_values():
+    """A robot prints its parameters' values (SI), and a result its outcome."""
+    planar, spatial = repr(cf.PlanarTendonRobot()), repr(cf.SpatialTendonRobot())
+    assert "0.242" in planar and "2.1e+11" in planar and "f64[]" not in planar
+    assert "0.242" in spatial and "0.008" in spatial and "f64[" not in spatial
+    assert "successful" in repr(cf.RESULTS.successful)
+    assert "did not converge" in repr(cf.RESULTS.newton_max_steps_reached)

@@ -142,7 +142,12 @@ def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = N
             return rows
     devices = _devices(devices, processes)
     started = time.perf_counter()
-    prepared = Prepared(config, bounds=writer)
+    alive = writer and progress is not False
+    if alive:
+        print(f"contforce sweep: preparing {len(config.cases)} configuration(s): solving the scenarios and "
+              "their bounds (compiling on a first run) ...", file=sys.stderr, flush=True)
+    with Heartbeat("preparing the configurations", enabled=alive and not sys.stderr.isatty()):
+        prepared = Prepared(config, bounds=writer)
     echo(f"contforce sweep: configurations prepared (scenarios solved, bounds) in "
          f"{time.perf_counter() - started:.1f} s")
     store = SweepStore(out, config, [it["scenario"].num_steps for it in prepared.items],
@@ -303,6 +308,33 @@ def _run_chunks(config, prepared, store, todo, devices, progress, writer: bool, 
             if writer:
                 F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
                 store.write_chunk(c, k, F_est, F_cov, ok)
+
+
+class Heartbeat:
+    """A line on stderr every `every` seconds while a long step without progress of its
+    own runs (output not a terminal), so that a log shows the run is alive."""
+
+    def __init__(self, what: str, *, enabled: bool, every: float = 20.0):
+        self.what, self.enabled, self.every = what, enabled, every
+        self._stop = threading.Event()
+        self._thread = None
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.every):
+            print(f"contforce sweep: still {self.what}, {time.perf_counter() - self._t0:.0f} s in",
+                  file=sys.stderr, flush=True)
+
+    def __enter__(self):
+        self._t0 = time.perf_counter()
+        if self.enabled:
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
 
 
 class ProgressLines:
