@@ -28,7 +28,7 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.superfences
   - pymdownx.snippets:
-      base_path: [docs]
+      base_path: !relative $docs_dir
       check_paths: true
 
 extra_javascript:
