@@ -442,7 +442,7 @@ def test_progress_lines_come_at_least_every_interval(capsys):
     thread, even while one long compiled call runs, and a last one at the end."""
     import time
 
-    from contforce.apps.commands.sweep._run import ProgressLines
+    from contforce.apps.commands.sweep import ProgressLines
 
     with ProgressLines(100, 20, enabled=True, every=0.05) as lines:
         lines.describe("case")

@@ -14,3 +14,4 @@ from ._run import initialize_distributed as initialize_distributed
 from ._run import run_sweep as run_sweep
 from ._command import PARSER as PARSER, add_arguments as add_arguments, run as run
 from ._run import Prepared as Prepared
+from ._progress import Heartbeat as Heartbeat, ProgressLines as ProgressLines

@@ -26,7 +26,6 @@ import csv
 import functools
 import io
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -34,6 +33,7 @@ import numpy as np
 
 from ... import ConfigError, atomic_write, build_filter, sensor_covariance
 from ._config import SweepConfig, build_robot, case_scenario
+from ._progress import Heartbeat, ProgressLines
 from ._store import STORE, SweepStore
 
 #: Trials per block when reducing the stored results to the summary (fixed, so the
@@ -308,77 +308,6 @@ def _run_chunks(config, prepared, store, todo, devices, progress, writer: bool, 
             if writer:
                 F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))
                 store.write_chunk(c, k, F_est, F_cov, ok)
-
-
-class Heartbeat:
-    """A line on stderr every `every` seconds while a long step without progress of its
-    own runs (output not a terminal), so that a log shows the run is alive."""
-
-    def __init__(self, what: str, *, enabled: bool, every: float = 20.0):
-        self.what, self.enabled, self.every = what, enabled, every
-        self._stop = threading.Event()
-        self._thread = None
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.every):
-            print(f"contforce sweep: still {self.what}, {time.perf_counter() - self._t0:.0f} s in",
-                  file=sys.stderr, flush=True)
-
-    def __enter__(self):
-        self._t0 = time.perf_counter()
-        if self.enabled:
-            self._thread = threading.Thread(target=self._run, daemon=True)
-            self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
-
-
-class ProgressLines:
-    """Progress for a log file (output not a terminal): a line on stderr at least every
-    `every` seconds while the sweep runs (trials done, their rate, the time left), from
-    a background thread, so that a long compiled call still shows the run is alive."""
-
-    def __init__(self, total: int, done: int, *, enabled: bool, every: float = 20.0):
-        self.total, self.done, self.enabled, self.every = total, done, enabled, every
-        self.name = ""
-        self._start_done = done
-        self._stop = threading.Event()
-        self._thread = None
-
-    def describe(self, name: str) -> None:
-        self.name = name
-
-    def update(self, n: int) -> None:
-        self.done += n
-
-    def line(self) -> str:
-        elapsed = time.perf_counter() - self._t0
-        new = self.done - self._start_done
-        rate = new / elapsed if elapsed > 0 else 0.0
-        left = f", about {(self.total - self.done) / rate:.0f} s left" if rate > 0 else ""
-        return (f"contforce sweep: {self.done}/{self.total} trials ({100 * self.done / max(self.total, 1):.0f} %), "
-                f"{rate:.1f} trials/s{left}; at {self.name!r}, {elapsed:.0f} s in")
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.every):
-            print(self.line(), file=sys.stderr, flush=True)
-
-    def __enter__(self):
-        self._t0 = time.perf_counter()
-        if self.enabled:
-            self._thread = threading.Thread(target=self._run, daemon=True)
-            self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
-            print(self.line(), file=sys.stderr, flush=True)
 
 
 def _gather(arrays, processes: int):
