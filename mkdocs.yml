@@ -74,6 +74,7 @@ nav:
       - The robot models: models.md
       - The model interface: guide/model-interface.md
       - Choosing a filter: guide/filters.md
+      - Calibration: guide/calibration.md
       - Units: guide/units.md
       - Compilation and speed: guide/compilation.md
   - Command line:
@@ -89,6 +90,7 @@ nav:
       - Filters and estimators: api/estimation.md
       - Bounds and sensor design: api/analysis.md
       - Simulation: api/simulation.md
+      - Calibration: api/calibration.md
       - Core and numerics: api/core.md
   - Benchmarks: benchmarks.md
   - FAQ: faq.md

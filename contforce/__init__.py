@@ -2,7 +2,7 @@
 
 The library: `core` (results, checks, the model interface), `numerics` (fixed-step
 integration, the shooting core), the robot models `planar` and `spatial`,
-`estimation`, `analysis`, `simulation`, and `plot` (matplotlib, imported on
+`estimation`, `analysis`, `simulation`, `calibration`, and `plot` (matplotlib, imported on
 demand). The command line and its configs live in `contforce.apps`, above the
 library; `import contforce` loads neither `apps` nor matplotlib.
 
@@ -53,6 +53,7 @@ from .spatial import (
     spatial_test2 as spatial_test2,
 )
 
+from . import calibration as calibration
 from .analysis import (
     Allocation as Allocation,
     BoundMap as BoundMap,

@@ -292,3 +292,70 @@ def _equal_3d(ax, pts):
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_zlim(mid[2] - half, mid[2] + half)
     ax.set_box_aspect((1, 1, 1))
+
+
+# --- calibration (`cf.calibration.calibrate`) --------------------------------------------------
+
+
+def _calibration_points(fit, data):
+    """Per configuration: the measured positions (mean of its rows) and the predicted
+    ones (measured − residual), (C, K, D) each, in the sensor frame (m)."""
+    model = fit.model
+    D = np.asarray(fit.setup.frame_translation).shape[0]
+    res, z = np.asarray(fit.residuals), np.asarray(data.outputs)
+    cols, start = [], 0
+    for part in getattr(model.output_space, "parts", (model.output_space,)):
+        if type(part).__name__ == "Euclidean":
+            cols.extend(range(start, start + part.size))
+        start += part.size
+    meas, pred = [], []
+    for c in range(data.num_configs):
+        rows = data.index == c
+        with np.errstate(all="ignore"):
+            m = np.nanmean(np.where(np.isnan(z[rows][:, cols]), np.nan, z[rows][:, cols]), axis=0)
+            p = np.nanmean(z[rows][:, cols] - res[rows][:, cols], axis=0)
+        meas.append(m.reshape(-1, D))
+        pred.append(p.reshape(-1, D))
+    return np.stack(meas), np.stack(pred)
+
+
+def plot_calibration_points(ax, fit, data, *, label_configs: bool = True):
+    """Draw each configuration's measured positions (markers) and the calibrated
+    model's prediction of them (a line), in mm in the sensor's frame, on a 3-D Axes
+    (or a 2-D one for a planar model). `fit` is a `cf.calibration.Calibration` of
+    `data`. Returns the artists."""
+    meas, pred = _calibration_points(fit, data)
+    arts = []
+    three = meas.shape[-1] == 3
+    for c in range(meas.shape[0]):
+        color = f"C{c % 10}"
+        m, p = _mm(meas[c]), _mm(pred[c])
+        if three:
+            arts.append(ax.plot(*p.T, color=color, lw=1.2, label=f"{data.labels[c]}" if label_configs else None)[0])
+            arts.append(ax.scatter(*m.T, color=color, s=10, marker="o", depthshade=False))
+        else:
+            arts.append(ax.plot(*p.T, color=color, lw=1.2, marker="+", ms=8,
+                                label=f"{data.labels[c]}" if label_configs else None)[0])
+            arts.append(ax.scatter(*m.T, color=color, s=10, marker="o"))
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    if three:
+        ax.set_zlabel("z (mm)")
+        _equal_3d(ax, _mm(np.concatenate([meas.reshape(-1, 3), pred.reshape(-1, 3)])[
+            np.all(np.isfinite(np.concatenate([meas.reshape(-1, 3), pred.reshape(-1, 3)])), axis=1)]))
+    return arts
+
+
+def plot_calibration_residuals(ax, fit, data):
+    """Draw each configuration's residual distance (mm) at every measured point
+    (point 1 … K; the distance between the mean measured and the predicted point).
+    Returns the artists."""
+    meas, pred = _calibration_points(fit, data)
+    dist = _mm(np.linalg.norm(meas - pred, axis=-1))
+    k = np.arange(1, dist.shape[1] + 1)
+    arts = [ax.plot(k, dist[c], color=f"C{c % 10}", marker="o", ms=3, lw=1.0, label=str(data.labels[c]))[0]
+            for c in range(dist.shape[0])]
+    ax.set_xlabel("measured point")
+    ax.set_ylabel("|measured − predicted| (mm)")
+    ax.set_xticks(k)
+    return arts

@@ -95,3 +95,24 @@ class CountLowerings:
         if name == "/jax/core/compile/jaxpr_to_mlir_module_duration":
             for counter in CountLowerings._active:
                 counter.count += 1
+
+
+#: The planar calibration tests' rig: 0.1 mm, 0.1° and 0.1 mN m per row, six
+#: configurations (N m), and `planar_truth`: EI 20 % stiffer, a tension scale of 0.8, the
+#: camera turned by 0.3 rad and shifted by (10, −20) mm.
+PLANAR_CALIBRATION_Q = np.diag([1e-8, 1e-8, np.radians(0.1) ** 2, 1e-8, 1e-8])
+PLANAR_CALIBRATION_TAU = np.array([[0, 0], [8, 0], [0, 8], [8, 8], [-8, 4], [4, -8]]) * 1e-3
+
+
+def rot2(a):
+    """The 2-D rotation by `a` (rad)."""
+    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+
+
+def planar_truth(robot):
+    import equinox as eqx
+
+    from contforce import calibration as cal
+
+    return cal.Setup(eqx.tree_at(lambda r: r.bending_stiffness, robot, robot.bending_stiffness * 1.2),
+                     tension_scale=np.full(2, 0.8), frame_rotation=rot2(0.3), frame_translation=[0.01, -0.02])

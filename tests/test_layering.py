@@ -20,8 +20,10 @@ LAYERS = {
     "estimation": {"core"},
     "analysis": {"core", "estimation"},
     "simulation": {"core", "estimation"},
+    "calibration": {"core"},
     "plot": {"core", "numerics", "planar", "spatial", "analysis", "simulation"},
-    "apps": {"core", "numerics", "planar", "spatial", "estimation", "analysis", "simulation", "plot", "apps"},
+    "apps": {"core", "numerics", "planar", "spatial", "estimation", "analysis", "simulation", "calibration", "plot",
+             "apps"},
 }
 
 

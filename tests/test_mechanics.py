@@ -168,6 +168,7 @@ def test_gradient_with_respect_to_robot_parameters():
     np.testing.assert_allclose(float(g_robot.bending_stiffness), float(fd), rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_second_derivatives_through_jacobians():
     """Reverse over forward: grad of a function of C (as the sensor studies need)."""
     F = jnp.array([10.0, 5.0]) * MN

@@ -33,6 +33,7 @@ def test_the_committed_notebooks_are_the_generated_ones_executed():
         assert any(o.get("data", {}).get("image/png") for c in code for o in c.outputs), f"{path.name}: no figure"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs(path, tmp_path):
     book = nbformat.read(path, as_version=4)

@@ -160,6 +160,7 @@ def test_sensors_command_writes_the_study(tmp_path, run_cli):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_sensors_command_studies_the_spatial_robot(tmp_path, run_cli):
     """`contforce sensors` on `[robot] model = "spatial"`: one row per measured
     component (the tip pose's position and rotation vector, the four tensions), the

@@ -275,6 +275,7 @@ def test_grad_equals_jacfwd_and_parameter_derivatives():
     np.testing.assert_allclose(g_len, (plus - minus) / (2 * h), rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_second_derivatives_match_central_differences():
     """`jax.grad` of a function of J and C (a sensor design's objective) is exact: the
     implicit-function-theorem rule is itself differentiated (the root's own rule),

@@ -324,6 +324,7 @@ def _kill_after_first_chunk(args, out, env, owned=lambda marker: True):
     proc.communicate()
 
 
+@pytest.mark.slow
 def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, run_cli, subprocess_env):
     """A job array of two parts run at once into one store (chunks of 20; part 2 a
     real subprocess on 4 devices, SIGKILLed after its first chunk, part 1 meanwhile in
@@ -399,6 +400,7 @@ def test_kill_resume_chunk_sizes_and_devices_give_identical_results(tmp_path, ru
     assert sorted(p.name for p in (ref / ".progress").iterdir()) == before
 
 
+@pytest.mark.slow
 def test_two_processes_write_what_one_process_writes(tmp_path, run_cli, subprocess_env):
     """`--distributed` with two real local processes (JAX's gloo CPU collectives, two
     CPU devices each): process 0 alone writes DIR and prints, and the summary and every

@@ -28,3 +28,25 @@ def check_out_dir(out: str | Path) -> Path:
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {str(out)!r} exists and is not a directory")
     return out
+
+
+def read_csv(path: str | Path, error: type[Exception], expected: str) -> tuple[str, list[str], list[list[str]]]:
+    """A CSV log's `(name, header, data rows)`, the header's names stripped; `error`
+    (naming the file) if it cannot be read, is empty or names a column twice.
+    `expected` lists the columns, for the message of an empty file."""
+    import csv
+    import io
+
+    name = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as e:
+        raise error(f"cannot read log {name!r}: {getattr(e, 'strerror', None) or e}") from None
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise error(f"{name}: empty file; the first line must be a header naming the columns {expected}")
+    header = [c.strip() for c in rows[0]]
+    dup = next((c for c in header if c and header.count(c) > 1), None)
+    if dup is not None:
+        raise error(f"{name}: column {dup!r} appears twice in the header")
+    return name, header, rows[1:]

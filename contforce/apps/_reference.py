@@ -45,7 +45,8 @@ def config_reference() -> str:
     out = [
         "A config is a TOML file. Its tables: `[sweep]` (sweeps only), `[robot]`, "
         "`[scenarios.NAME]` (sweeps), `[defaults]` and `[[case]]` (sweeps), `[estimate]` "
-        "(`contforce estimate`) and `[sensors]` (`contforce sensors`). An unknown key, a wrong "
+        "(`contforce estimate`), `[sensors]` (`contforce sensors`) and `[calibration]` (`contforce "
+        "calibrate`). An unknown key, a wrong "
         "type or an impossible value exits with status 2 naming the key, before any work. A "
         "default of — is the filter class's own (read from the class), or unused.",
         "## `[sweep]`",
@@ -70,6 +71,16 @@ def config_reference() -> str:
             f"### `[sensors]` keys ({name})",
             key_table("key", study_keys(robot)),
         ]
+    from .commands.calibrate import CALIBRATION_KEYS, PARAMETER_KEYS
+
+    out += ["## `[calibration]` (`contforce calibrate`)",
+            "Besides these, the noise of one row: the robot model's sensor σ keys (as in a case).",
+            key_table("key", CALIBRATION_KEYS),
+            "### `[[calibration.parameters]]` tables",
+            "Each has a `kind`; tendons are numbered from 1. A default of — is required (a tension "
+            "scale without `tendon` is one scale for every tendon)."]
+    for kind, keys in PARAMETER_KEYS.items():
+        out += [key_table(f"`kind = \"{kind}\"`", keys)]
     out += ["## Matrix keys (cases, `[defaults]`, `[estimate]`)",
             key_table("key", {k: (list, None, v) for k, v in MATRIX_KEYS.items()})]
     return "\n\n".join(out) + "\n"

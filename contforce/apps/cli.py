@@ -4,6 +4,7 @@
     contforce sweep [CONFIG.toml] --out DIR [--trials N] [--seed S] [--part I/N | --merge]
                     [--distributed [--coordinator HOST:PORT --num-processes N --process-id I]]
     contforce estimate LOG.csv --out DIR [--filter NAME] [--config CONFIG.toml]
+    contforce calibrate LOG.csv --config CAL.toml --out DIR
     contforce sensors [CONFIG.toml] --out DIR
     contforce figures --out DIR
 
@@ -25,7 +26,7 @@ import os
 import sys
 
 #: The commands in the order of `--help`; each is a module of `contforce.apps.commands`.
-COMMANDS = ("model", "sweep", "estimate", "sensors", "figures")
+COMMANDS = ("model", "sweep", "estimate", "calibrate", "sensors", "figures")
 
 
 def command(name: str):

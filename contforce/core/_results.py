@@ -40,6 +40,10 @@ class RESULTS(eqxi.Enumeration):
         "contforce: the static-load MAP's Levenberg-Marquardt iteration did not converge "
         "within max_iterations (static_load_map); the estimate and evidence are not valid."
     )
+    calibration_failed = (
+        "contforce: the calibration's Levenberg-Marquardt iteration did not converge within "
+        "max_steps (calibrate); the parameters and their covariance are not valid."
+    )
 
 
 #: The failure members, in order of definition (`first_failure` picks the last present).
@@ -49,6 +53,7 @@ _FAILURES = (
     RESULTS.nonfinite,
     RESULTS.integration_failed,
     RESULTS.map_failed,
+    RESULTS.calibration_failed,
 )
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from .. import (
     MATRIX_KEYS, Case, ConfigError, atomic_write, case_keys, check_case_value, matrix, parse_robot, parse_toml,
-    build_model, model_entry, reject_unknown, resolve_case, table)
+    build_model, model_entry, read_csv, reject_unknown, resolve_case, table)
 
 
 class LogError(ValueError):
@@ -51,16 +51,7 @@ def read_log(path: str | Path, columns: list[str], space=None):
     extra)`: times (T,) or None, measurements z (T, m) in that order, SI units, and
     the names of unused columns. With `space` (the model's `measurement_space`), a
     row that is not a point of it (a quaternion that is not unit) is an error too."""
-    name = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as error:
-        raise LogError(f"cannot read log {name!r}: {getattr(error, 'strerror', None) or error}") from None
-    rows = list(csv.reader(io.StringIO(text)))
-    if not rows or not any(c.strip() for c in rows[0]):
-        raise LogError(f"{name}: empty file; the first line must be a header naming the columns "
-                       f"{', '.join(['t', *columns])}")
-    header = [c.strip() for c in rows[0]]
+    name, header, rows = read_csv(path, LogError, ", ".join(["t", *columns]))
     needed = list(columns)
     missing = [c for c in needed if c not in header]
     if missing:
@@ -73,7 +64,7 @@ def read_log(path: str | Path, columns: list[str], space=None):
     extra = [c for c in header if c not in use]
     index = [header.index(c) for c in use]
     data = []
-    for line, row in enumerate(rows[1:], start=2):
+    for line, row in enumerate(rows, start=2):
         if not row or all(not c.strip() for c in row):
             raise LogError(f"{name} line {line}: empty row")
         if len(row) != len(header):

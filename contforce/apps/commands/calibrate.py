@@ -1,0 +1,346 @@
+"""`contforce calibrate`: a robot's uncertain parameters from a static log.
+
+    [robot]        the nominal robot, as for `contforce sweep` (its sensor: what the
+                   log measures, e.g. sensor = "shape" with sensor_at)
+    [calibration]  the noise of one row (the model's sensor σ keys), load_frame,
+                   threshold, max_steps, and [[calibration.parameters]] tables:
+                   { kind = "stiffness_scale", sigma = 0.5 }, { kind = "tendon_angle",
+                   tendon = 1, sigma_deg = 30 }, { kind = "sensor_frame" }, …
+
+Writes to DIR: `robot.toml` (the calibrated `[robot]` table, usable as it is by
+`sweep`, `estimate` and `sensors`), `setup.toml` (the tension scales and the sensor
+frame), `parameters.csv` (each parameter's prior, value and σ), `correlation.csv`,
+`calibration.json` (convergence, residuals, the identifiability report),
+`residuals.csv`, `backbones.png` and `residuals.png`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import io
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .. import (
+    ConfigError, atomic_write, build_model, check_out_dir, check_type, model_entry, parse_robot, parse_toml,
+    read_text, reject_unknown, table)
+from .._static_log import read_static_log
+
+#: `kind` of a `[[calibration.parameters]]` table: its keys, `{key: (type, default, meaning)}`
+#: (default None: required).
+PARAMETER_KEYS = {
+    "stiffness_scale": {"sigma": (float, None, "prior σ of log(scale): relative (0.5 ≈ ±50 %)"),
+                        "part": (str, "bending", "bending (EI, Young's modulus) or torsion (GJ, shear modulus)"),
+                        "mean": (float, 1.0, "prior mean of the scale")},
+    "tension_scale": {"sigma": (float, None, "prior σ of log(scale): tension along the tendon = scale × measured"),
+                      "tendon": (int, None, "the tendon (1-based); default one scale for every tendon"),
+                      "mean": (float, 1.0, "prior mean of the scale")},
+    "tendon_angle": {"tendon": (int, None, "the tendon (1-based)"),
+                     "sigma_deg": (float, None, "prior σ of its angular position's error (deg)"),
+                     "mean_deg": (float, 0.0, "prior mean of the error (deg)")},
+    "tendon_offset": {"tendon": (int, None, "the tendon (1-based)"),
+                      "sigma": (float, None, "prior σ of log(scale) of its distance from the backbone"),
+                      "mean": (float, 1.0, "prior mean of the scale")},
+    "sensor_frame": {"rotation_sigma_deg": (float, 180.0, "prior σ of the frame's rotation per axis (deg)"),
+                     "translation_sigma_mm": (float, 1000.0, "prior σ of the frame's translation per axis (mm)")},
+    "field_scale": {"field": (str, None, "a positive array field of the robot (e.g. density)"),
+                    "sigma": (float, None, "prior σ of log(scale)"), "mean": (float, 1.0, "prior mean of the scale")},
+}
+
+CALIBRATION_KEYS = {
+    "load_frame": (str, "base", "frame of a known load in the log: base or sensor"),
+    "threshold": (float, 1.0, ("a direction of the parameters is not identifiable when the data's information "
+                               "along it (prior-whitened) is below this")),
+    "max_steps": (int, 100, "Levenberg–Marquardt steps at most"),
+    "parameters": (list, None, "[[calibration.parameters]] tables, each with a kind: " + ", ".join(PARAMETER_KEYS)),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class CalibrationConfig:
+    robot: dict
+    keys: dict  # the [calibration] keys, defaults filled
+    sensor: dict  # the model's sensor σ keys
+    parameters: list  # the validated parameter tables
+
+
+def parse_calibration_config(text: str | None, source: str = "config") -> CalibrationConfig:
+    """Validate `[robot]` and `[calibration]` before any work (a `ConfigError` naming the
+    key)."""
+    raw = parse_toml(text, source)
+    reject_unknown("", raw, {"robot", "calibration"})
+    robot = parse_robot(table("robot", raw.get("robot", {})))
+    entry = model_entry(robot.get("model", "planar"))
+    cal = table("calibration", raw.get("calibration", {}))
+    reject_unknown("calibration", cal, {*CALIBRATION_KEYS, *entry.sensor_keys})
+    keys = {}
+    for k, (kind, default, _) in CALIBRATION_KEYS.items():
+        if k == "parameters":
+            continue
+        keys[k] = check_type(f"calibration.{k}", cal.get(k, default), kind)
+    if keys["load_frame"] not in ("base", "sensor"):
+        raise ConfigError(f"calibration.load_frame must be base or sensor, got {keys['load_frame']!r}")
+    if keys["max_steps"] < 1:
+        raise ConfigError(f"calibration.max_steps must be >= 1, got {keys['max_steps']}")
+    sensor = {k: check_type(f"calibration.{k}", cal.get(k, d), kind) for k, (kind, d, _) in entry.sensor_keys.items()}
+    for k, v in sensor.items():
+        if v <= 0:
+            raise ConfigError(f"calibration.{k} must be positive, got {v!r}")
+    specs = cal.get("parameters")
+    if not isinstance(specs, list) or not specs or not all(isinstance(s, dict) for s in specs):
+        raise ConfigError("calibration.parameters must list the parameters to calibrate, e.g. "
+                          "[[calibration.parameters]] kind = \"stiffness_scale\" sigma = 0.5")
+    params = []
+    for i, spec in enumerate(specs):
+        where = f"calibration.parameters[{i}]"
+        spec = dict(spec)
+        kind = spec.pop("kind", None)
+        if kind not in PARAMETER_KEYS:
+            raise ConfigError(f"{where}.kind must be one of {', '.join(PARAMETER_KEYS)}, got {kind!r}")
+        reject_unknown(where, spec, set(PARAMETER_KEYS[kind]))
+        values = {"kind": kind}
+        for k, (t, default, _) in PARAMETER_KEYS[kind].items():
+            if k in spec:
+                values[k] = check_type(f"{where}.{k}", spec[k], t)
+            elif default is None and not (kind == "tension_scale" and k == "tendon"):
+                raise ConfigError(f"{where}: {kind} needs {k}")
+            else:
+                values[k] = default
+        if kind == "stiffness_scale" and values["part"] not in ("bending", "torsion"):
+            raise ConfigError(f"{where}.part must be bending or torsion, got {values['part']!r}")
+        params.append(values)
+    model = build_model(robot)
+    for i, values in enumerate(params):
+        try:
+            parameter(values, model).check(model)
+        except (ValueError, TypeError) as error:
+            raise ConfigError(f"calibration.parameters[{i}]: {error}") from None
+    return CalibrationConfig(robot, keys, sensor, params)
+
+
+def parameter(values: dict, model):
+    """The `cf.calibration` parameter of a validated parameter table."""
+    from contforce import calibration as cal
+
+    kind = values["kind"]
+    tendon = None if values.get("tendon") is None else values["tendon"] - 1
+    if kind == "stiffness_scale":
+        return cal.StiffnessScale(values["sigma"], part=values["part"], mean=values["mean"])
+    if kind == "tension_scale":
+        return cal.TensionScale(values["sigma"], tendon=tendon, mean=values["mean"])
+    if kind == "tendon_angle":
+        return cal.TendonAngle(tendon, math.radians(values["sigma_deg"]), mean=math.radians(values["mean_deg"]))
+    if kind == "tendon_offset":
+        return cal.TendonOffset(tendon, values["sigma"], mean=values["mean"])
+    if kind == "sensor_frame":
+        return cal.SensorFrame(math.radians(values["rotation_sigma_deg"]), values["translation_sigma_mm"] * 1e-3)
+    field = values["field"]
+    if not hasattr(model, field) or np.ndim(getattr(model, field)) is None:
+        raise ValueError(f"the robot has no array field {field!r}")
+    return cal.Scale(lambda m: getattr(m, field), values["sigma"], mean=values["mean"], name=f"{field}_scale")
+
+
+# --- what is written ---------------------------------------------------------------------------
+
+
+def calibrated_robot_table(robot: dict, fit) -> dict:
+    """The `[robot]` table of the calibrated model: the nominal table with the changed
+    stiffness (Young's or the shear modulus), tendons and scaled fields."""
+    out = dict(robot)
+    model0, model = fit.nominal.model, fit.model
+    values = {n: v for n, v, _ in fit.values()}
+    spatial = hasattr(model, "K_bt")
+    if "bending_stiffness_scale" in values or "torsion_stiffness_scale" in values:
+        if spatial:
+            E0, G0 = float(model0.youngs_modulus), float(model0.shear_modulus)
+            out["youngs_modulus"] = E0 * values.get("bending_stiffness_scale", 1.0)
+            out["shear_modulus"] = G0 * values.get("torsion_stiffness_scale", 1.0)
+            out.pop("poisson_ratio", None)
+        else:
+            out["youngs_modulus"] = float(robot.get("youngs_modulus", model0.youngs_modulus)) * values[
+                "bending_stiffness_scale"]
+    if spatial and any(n.startswith("tendon") for n in values):
+        out["tendons"] = [_tendon_table(t) for t in model.tendons]
+    for name, v in values.items():
+        field = name[:-len("_scale")] if name.endswith("_scale") else None
+        if field and field in robot and not name.startswith(("tension", "bending", "torsion")):
+            out[field] = float(robot[field]) * v
+    return out
+
+
+def _tendon_table(tendon) -> dict:
+    r = tendon.routing
+    spec = ({"kind": "helical", "offset": float(r.offset), "phase_deg": math.degrees(float(r.phase)),
+             "rate": float(r.rate)} if hasattr(r, "phase")
+            else {"kind": "straight", "offset": [float(x) for x in np.asarray(r.offset)]})
+    if tendon.end is not None:
+        spec["end"] = float(tendon.end)
+    return spec
+
+
+def _toml(tables: dict) -> str:
+    import tomli_w
+
+    return tomli_w.dumps(tables)
+
+
+def _display(name: str, value: float, sigma: float) -> tuple[str, float, float]:
+    """A coordinate in the units a person reads: angles in deg, lengths in mm."""
+    if name.endswith("_angle") or name.startswith("frame_r"):
+        return "deg", math.degrees(value), math.degrees(sigma)
+    if name.startswith("frame_"):
+        return "mm", value * 1e3, sigma * 1e3
+    return "", value, sigma
+
+
+def write_outputs(out: Path, config: CalibrationConfig, data, fit) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "robot.toml", _toml({"robot": calibrated_robot_table(config.robot, fit)}))
+    setup = fit.setup
+    atomic_write(out / "setup.toml", _toml({"setup": {
+        "tension_scale": np.asarray(setup.tension_scale).tolist(),
+        "frame_rotation": np.asarray(setup.frame_rotation).tolist(),
+        "frame_translation_m": np.asarray(setup.frame_translation).tolist()}}))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["name", "unit", "prior_mean", "prior_sigma", "value", "sigma"])
+    prior_mean, prior_sigma = np.asarray(fit.prior_mean), np.asarray(fit.prior_sigma)
+    for k, (name, v, s) in enumerate(fit.values()):
+        unit, dv, ds = _display(name, v, s)
+        pm, ps = prior_mean[k], prior_sigma[k]
+        if name.endswith("_scale"):
+            pm = math.exp(pm)  # the prior's σ stays on the log scale (relative)
+        else:
+            _, pm, ps = _display(name, pm, ps)
+        w.writerow([name, "scale (prior σ on its log)" if name.endswith("_scale") else unit,
+                    *(repr(float(x)) for x in (pm, ps, dv, ds))])
+    atomic_write(out / "parameters.csv", buf.getvalue())
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["", *fit.names])
+    for name, row in zip(fit.names, np.asarray(fit.correlation)):
+        w.writerow([name, *(f"{v:.6f}" for v in row)])
+    atomic_write(out / "correlation.csv", buf.getvalue())
+    atomic_write(out / "calibration.json", json.dumps(report(fit, data), indent=2) + "\n")
+    _write_residuals(out / "residuals.csv", fit, data)
+    save_figures(out, fit, data)
+
+
+def save_figures(out: Path, fit, data) -> None:
+    """`backbones.png` (measured points and the calibrated model's prediction, in the
+    sensor frame) and `residuals.png` (each point's residual distance)."""
+    import matplotlib.pyplot as plt
+
+    from contforce import plot as cfp
+
+    three = np.asarray(fit.setup.frame_translation).shape[0] == 3
+    fig, ax = cfp.figure_3d() if three else cfp.figure(figsize=(5.5, 5), layout="constrained")
+    with plt.rc_context(cfp.STYLE):
+        cfp.plot_calibration_points(ax, fit, data)
+        ax.set_title("measured (dots) and calibrated model (lines), sensor frame")
+        ax.legend(loc="upper left", fontsize=7, title="configuration")
+        fig.savefig(out / "backbones.png")
+    plt.close(fig)
+    fig, ax = cfp.figure(figsize=(6.5, 3.6), layout="constrained")
+    with plt.rc_context(cfp.STYLE):
+        cfp.plot_calibration_residuals(ax, fit, data)
+        ax.set_title(f"residuals after calibration (pooled {float(fit.rmse) * 1e3:.2f} mm RMS per coordinate)")
+        ax.legend(loc="best", fontsize=7, ncols=2, title="configuration")
+        fig.savefig(out / "residuals.png")
+    plt.close(fig)
+
+
+def report(fit, data) -> dict:
+    """What `calibration.json` holds."""
+    from contforce import RESULTS
+
+    return {
+        "result": RESULTS[fit.result] if not bool(fit.ok) else "successful",
+        "num_steps": int(fit.num_steps),
+        "rows": data.num_rows, "configurations": data.num_configs,
+        "rmse_mm": float(fit.rmse) * 1e3,
+        "config_rmse_mm": {str(lab): float(v) * 1e3 for lab, v in zip(data.labels, np.asarray(fit.config_rmse))},
+        "chi2": float(fit.chi2),
+        "information": [float(v) for v in np.asarray(fit.information)],
+        "not_identifiable": fit.unidentifiable(),
+    }
+
+
+def _write_residuals(path, fit, data):
+    res = np.asarray(fit.residuals)
+    names = list(fit.model.output_space.coordinate_names)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["row", "config", *names])
+    for i in range(res.shape[0]):
+        w.writerow([i, data.labels[data.index[i]], *("" if np.isnan(v) else repr(float(v)) for v in res[i])])
+    atomic_write(path, buf.getvalue())
+
+
+def print_summary(fit, data, stream=None) -> None:
+    stream = sys.stdout if stream is None else stream
+    print(f"contforce: calibrated {len(fit.names)} coordinates from {data.num_rows} rows of "
+          f"{data.num_configs} configurations in {int(fit.num_steps)} steps", file=stream)
+    print(f"  {'parameter':<26} {'value':>12} {'± σ':>10}", file=stream)
+    for name, v, s in fit.values():
+        unit, dv, ds = _display(name, v, s)
+        print(f"  {name:<26} {dv:>12.5g} {ds:>10.3g} {unit}", file=stream)
+    print(f"  pooled residual: {float(fit.rmse) * 1e3:.3f} mm RMS per coordinate", file=stream)
+    for d in fit.unidentifiable():
+        combo = " ".join(f"{w:+.2f}·{n}" for n, w in d.items())
+        print(f"  not identifiable from these data: {combo} (the prior decides this combination)", file=stream)
+
+
+# --- the command ---
+
+PARSER = dict(help="calibrate a robot's parameters from a static log (CSV)",
+              description="Fit a robot's uncertain parameters (stiffness, tendon routing, tension scales, the "
+              "sensor frame) to static measurements: the MAP, its Laplace covariance and which parameter "
+              "combinations the data cannot separate.")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", metavar="LOG.csv", help="the static log (config, T1…Tn, x1, y1, z1, …)")
+    p.add_argument("--config", required=True, metavar="CAL.toml", help="[robot] and [calibration] tables")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    from contforce import calibration as cal
+
+    config = parse_calibration_config(read_text(args.config), source=args.config)
+    model = build_model(config.robot)
+    entry = model_entry(config.robot.get("model", "planar"))
+    limits = entry.log_limits(model) if entry.log_limits is not None else None
+    data, extra = read_static_log(args.log, model, load_frame=config.keys["load_frame"], limits=limits)
+    if extra:
+        print(f"contforce: note: not using column(s) {', '.join(extra)} of {args.log}", file=sys.stderr)
+    out = check_out_dir(args.out)
+    Q = np.diag(np.square(entry.sensor_sigmas(config.sensor, model)))
+    params = [parameter(v, model) for v in config.parameters]
+    try:
+        data.check(model, "contforce calibrate")
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    print(f"contforce: calibrating {len(params)} parameters of the {entry.name} robot (compiling the first time: "
+          "about a minute)", file=sys.stderr)
+    fit = cal.calibrate(model, data, params, Q, max_steps=config.keys["max_steps"],
+                        threshold=config.keys["threshold"])
+    write_outputs(out, config, data, fit)
+    print_summary(fit, data)
+    print(f"contforce: wrote {out}/robot.toml, parameters.csv, calibration.json and the figures")
+    if not bool(fit.ok):
+        from contforce import RESULTS
+
+        print(f"contforce: the calibration failed: {RESULTS[fit.result]}", file=sys.stderr)
+        return 1
+    return 0
