@@ -118,7 +118,7 @@ def test_planar_stiffness_and_tension_scale_enter_as_their_ratio():
     assert np.all(np.abs(z) < 4), z
 
 
-@pytest.mark.xdist_group("spatial-calibration")
+@pytest.mark.slow
 def test_spatial_calibration_recovers_stiffness_tendon_angle_and_frame():
     """The default spatial robot seen by a camera in a rotated, shifted frame: E off by
     50 %, tendon 1 turned by 20°, the frame unknown (started from the data), nine
@@ -258,3 +258,17 @@ def test_gravity_direction_tilts_gravity_across_itself():
     assert angle == pytest.approx(math.hypot(0.1, 0.05), rel=1e-9)
     with pytest.raises(ValueError, match="has no gravity"):
         p.check(cf.SpatialTendonRobot())
+
+
+def test_setup_model_linearization_is_the_chain_rule_of_its_prediction():
+    """`SetupModel.linearize` (the robot's own J and C, mapped into the sensor frame and
+    scaled) against the model interface's default, `jax.jacfwd` of its `predict`."""
+    robot = cf.PlanarTendonRobot()
+    model = cal.SetupModel(cal.Setup(robot, tension_scale=[0.8, 1.1], frame_rotation=_rot2(0.4),
+                                     frame_translation=[0.02, 0.01]))
+    tau, F = jnp.array([8e-3, -4e-3]), jnp.array([0.02, -0.01])
+    lin = model.linearize(tau, F)
+    ref = cf.AbstractForceModel.linearize(model, tau, F)
+    np.testing.assert_allclose(lin.value, ref.value, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(lin.J, ref.J, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(lin.C, ref.C, rtol=1e-9, atol=1e-12)

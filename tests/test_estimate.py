@@ -134,3 +134,35 @@ def test_a_log_in_the_wrong_unit_is_refused_before_any_work(tmp_path, run_cli, s
     assert status == 2, err
     assert f"column '{column}'" in err and reason in err and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_estimate_in_a_calibrated_sensor_frame(tmp_path, run_cli, simulated_log):
+    """The same log recorded by a camera turned by 0.4 rad and shifted by (30, −20) mm,
+    read with the calibration's `setup.toml`: the estimates (base frame) are those of
+    the log in the base frame (the filter is equivariant under the rigid frame change
+    with an isotropic position noise)."""
+    import csv
+
+    log, F_mean, _ = simulated_log
+    a, t = 0.4, np.array([0.03, -0.02])
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    rows = list(csv.reader(log.read_text().splitlines()))
+    moved = []
+    for r in rows[1:]:
+        v = np.array(r, dtype=float)
+        xy = R.T @ (v[1:3] - t)
+        moved.append([r[0], *map(repr, xy.tolist()), repr(float(v[3] - a)), r[4], r[5]])
+    _write_log(tmp_path / "camera.csv", moved)
+    (tmp_path / "setup.toml").write_text(f"[setup]\ntension_scale = [1.0, 1.0]\nframe_rotation = {R.tolist()}\n"
+                                         f"frame_translation_m = {t.tolist()}\n")
+    cfg = tmp_path / "est.toml"
+    cfg.write_text("[estimate]\naverage = 100\n")
+    status, _, err = run_cli("estimate", tmp_path / "camera.csv", "--out", tmp_path / "est", "--filter", "recursive",
+                             "--config", cfg, "--setup", tmp_path / "setup.toml")
+    assert status == 0, err
+    est = np.array([[float(r["Fx"]), float(r["Fy"])] for r in read_csv(tmp_path / "est" / "estimates.csv")])
+    np.testing.assert_allclose(est, F_mean, rtol=1e-7, atol=1e-10)
+    (tmp_path / "bad.toml").write_text("[setup]\nframe_rotation = [[1.0, 0.5], [0.0, 1.0]]\n")
+    status, _, err = run_cli("estimate", tmp_path / "camera.csv", "--out", tmp_path / "est2", "--config", cfg,
+                             "--setup", tmp_path / "bad.toml")
+    assert status == 2 and "must be a 2x2 rotation" in err

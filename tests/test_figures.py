@@ -15,6 +15,7 @@ import contforce.plot as cfp
 pytestmark = pytest.mark.xdist_group("figures")  # one worker: the tests share compilations
 
 
+@pytest.mark.slow
 def test_figures_command_writes_six_pngs(tmp_path, run_cli):
     status, _, err = run_cli("figures", "--out", tmp_path / "f")
     assert status == 0, err

@@ -301,6 +301,7 @@ def test_second_derivatives_match_central_differences():
 # The envelope and failures
 
 
+@pytest.mark.slow
 def test_envelope_converges():
     """Random points of the envelope (tensions 0–3 N, |F| ≤ 0.1 N, |M| ≤ 5 mN m)
     and its corners; the full 10,000-point sweep is benchmarks/spatial_envelope.py."""
@@ -392,6 +393,7 @@ def test_bad_inputs_raise():
         SpatialSolver(jacobian_solver="tsit5")
 
 
+@pytest.mark.slow
 def test_a_coarse_newton_slope_leaves_the_root_unchanged():
     """Newton's slope from one step of another solver (`jacobian_steps`,
     `jacobian_solver`) changes how Newton converges, never where: the same base wrench,
@@ -405,6 +407,7 @@ def test_a_coarse_newton_slope_leaves_the_root_unchanged():
     assert float(jnp.abs(sol.residual).max()) <= 1e-10
 
 
+@pytest.mark.slow
 def test_an_approximate_slope_that_fails_is_retried_by_exact_newton():
     """The chord method on a one-step Tsit5 slope fails at this point of the default
     robot's envelope (at 54 of 200 random points so); `retry_exact` (the default)

@@ -21,7 +21,13 @@ from ._cases import (
     check_case_value as check_case_value,
     resolve_case as resolve_case,
 )
-from ._io import atomic_write as atomic_write, check_out_dir as check_out_dir, read_csv as read_csv
+from ._io import (
+    atomic_write as atomic_write,
+    check_out_dir as check_out_dir,
+    check_row as check_row,
+    parse_number as parse_number,
+    read_csv as read_csv,
+)
 from ._registry import (
     FILTER_KEYS as FILTER_KEYS,
     FILTERS as FILTERS,

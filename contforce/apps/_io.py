@@ -50,3 +50,32 @@ def read_csv(path: str | Path, error: type[Exception], expected: str) -> tuple[s
     if dup is not None:
         raise error(f"{name}: column {dup!r} appears twice in the header")
     return name, header, rows[1:]
+
+
+def check_row(name: str, line: int, row: list[str], header: list[str], error: type[Exception]) -> None:
+    """`error` naming the line if a data row is empty or has another number of cells
+    than the header."""
+    if not row or all(not c.strip() for c in row):
+        raise error(f"{name} line {line}: empty row")
+    if len(row) != len(header):
+        raise error(f"{name} line {line}: {len(row)} cells, but the header has {len(header)}")
+
+
+def parse_number(name: str, line: int, column: str, cell: str, error: type[Exception], *,
+                 empty: bool = False) -> float:
+    """A log cell as a finite float; NaN for an empty cell where `empty` allows it;
+    otherwise `error` naming the line, the column and the cell."""
+    import math
+
+    cell = cell.strip()
+    if not cell and empty:
+        return math.nan
+    if not cell:
+        raise error(f"{name} line {line}, column {column!r}: empty (a value is needed)")
+    try:
+        v = float(cell)
+    except ValueError:
+        raise error(f"{name} line {line}, column {column!r}: {cell!r} is not a number") from None
+    if not math.isfinite(v):
+        raise error(f"{name} line {line}, column {column!r}: {cell!r} is not a finite number")
+    return v

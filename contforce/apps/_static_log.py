@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ._config import ConfigError
-from ._io import read_csv
+from ._io import check_row, parse_number, read_csv
 
 
 class StaticLogError(ConfigError):
@@ -66,10 +66,7 @@ def read_static_log(path: str | Path, model, *, load_frame: str = "base", limits
     col = {c: header.index(c) for c in used}
     labels, tau, out, load, load_s = [], [], [], [], []
     for line, row in enumerate(rows, start=2):
-        if not row or all(not c.strip() for c in row):
-            raise StaticLogError(f"{name} line {line}: empty row")
-        if len(row) != len(header):
-            raise StaticLogError(f"{name} line {line}: {len(row)} cells, but the header has {len(header)}")
+        check_row(name, line, row, header, StaticLogError)
         label = row[col["config"]].strip()
         if not label:
             raise StaticLogError(f"{name} line {line}, column 'config': empty (every row names its configuration)")
@@ -112,18 +109,7 @@ def model_length(model) -> float:
 
 
 def _number(name, line, column, cell, *, empty=True):
-    cell = cell.strip()
-    if not cell:
-        if empty:
-            return math.nan
-        raise StaticLogError(f"{name} line {line}, column {column!r}: empty (a value is needed)")
-    try:
-        v = float(cell)
-    except ValueError:
-        raise StaticLogError(f"{name} line {line}, column {column!r}: {cell!r} is not a number") from None
-    if not math.isfinite(v):
-        raise StaticLogError(f"{name} line {line}, column {column!r}: {cell!r} is not a finite number")
-    return v
+    return parse_number(name, line, column, cell, StaticLogError, empty=empty)
 
 
 def _fill(model, out):

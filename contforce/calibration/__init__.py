@@ -13,6 +13,7 @@ from ._parameters import (
     Scale as Scale,
     SensorFrame as SensorFrame,
     Setup as Setup,
+    SetupModel as SetupModel,
     StiffnessScale as StiffnessScale,
     TendonAngle as TendonAngle,
     TendonOffset as TendonOffset,

@@ -9,9 +9,9 @@
 
 Writes to DIR: `robot.toml` (the calibrated `[robot]` table, usable as it is by
 `sweep`, `estimate` and `sensors`), `setup.toml` (the tension scales and the sensor
-frame), `parameters.csv` (each parameter's prior, value and σ), `correlation.csv`,
-`calibration.json` (convergence, residuals, the identifiability report),
-`residuals.csv`, `backbones.png` and `residuals.png`.
+frame, for `contforce estimate --setup`), `parameters.csv` (each parameter's prior,
+value and σ), `correlation.csv`, `calibration.json` (convergence, residuals, the
+identifiability report), `residuals.csv`, `backbones.png` and `residuals.png`.
 """
 
 from __future__ import annotations
@@ -337,7 +337,8 @@ def run(args: argparse.Namespace) -> int:
                         threshold=config.keys["threshold"])
     write_outputs(out, config, data, fit)
     print_summary(fit, data)
-    print(f"contforce: wrote {out}/robot.toml, parameters.csv, calibration.json and the figures")
+    print(f"contforce: wrote {out}/robot.toml, parameters.csv, calibration.json and the figures; "
+          f"`contforce estimate LOG.csv --config {out}/robot.toml --setup {out}/setup.toml` filters with them")
     if not bool(fit.ok):
         from contforce import RESULTS
 

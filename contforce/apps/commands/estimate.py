@@ -20,15 +20,14 @@ import argparse
 import csv
 import dataclasses
 import io
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from .. import (
-    MATRIX_KEYS, Case, ConfigError, atomic_write, case_keys, check_case_value, matrix, parse_robot, parse_toml,
-    build_model, model_entry, read_csv, reject_unknown, resolve_case, table)
+    MATRIX_KEYS, Case, ConfigError, atomic_write, case_keys, check_case_value, check_row, matrix, parse_number,
+    parse_robot, parse_toml, build_model, model_entry, read_csv, read_text, reject_unknown, resolve_case, table)
 
 
 class LogError(ValueError):
@@ -57,29 +56,13 @@ def read_log(path: str | Path, columns: list[str], space=None):
     if missing:
         raise LogError(f"{name}: missing column(s) {', '.join(repr(c) for c in missing)} in the header "
                        f"(needed: {', '.join(needed)}; optional: t)")
-    dup = next((c for c in header if header.count(c) > 1 and c), None)
-    if dup is not None:
-        raise LogError(f"{name}: column {dup!r} appears twice in the header")
     use = (["t"] if "t" in header else []) + needed
     extra = [c for c in header if c not in use]
     index = [header.index(c) for c in use]
     data = []
     for line, row in enumerate(rows, start=2):
-        if not row or all(not c.strip() for c in row):
-            raise LogError(f"{name} line {line}: empty row")
-        if len(row) != len(header):
-            raise LogError(f"{name} line {line}: {len(row)} cells, but the header has {len(header)}")
-        values = []
-        for col, i in zip(use, index):
-            cell = row[i].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise LogError(f"{name} line {line}, column {col!r}: {cell!r} is not a number") from None
-            if not math.isfinite(v):
-                raise LogError(f"{name} line {line}, column {col!r}: {cell!r} is not a finite number")
-            values.append(v)
-        data.append(values)
+        check_row(name, line, row, header, LogError)
+        data.append([parse_number(name, line, col, row[i], LogError) for col, i in zip(use, index)])
     if not data:
         raise LogError(f"{name}: no data rows after the header")
     data = np.asarray(data, dtype=float)
@@ -119,6 +102,27 @@ def check_plausible(name: str, t, z, columns: list[str], limits) -> None:
         if step > 2.0:
             raise LogError(f"{name}, column 't': the median time step is {step:g}, more than 2 s: a log in "
                            "milliseconds? t must be in seconds")
+
+
+def read_setup(path, robot):
+    """The `cf.calibration.SetupModel` of a calibration's `setup.toml` on `robot`."""
+    from contforce.calibration import Setup, SetupModel
+
+    raw = parse_toml(read_text(path), str(path))
+    tab = table("setup", raw.get("setup"))
+    reject_unknown("setup", tab, {"tension_scale", "frame_rotation", "frame_translation_m"})
+    D = Setup(robot).frame_translation.shape[0]
+    try:
+        scale = np.asarray(tab.get("tension_scale", [1.0] * robot.num_actuators), dtype=float)
+        R = np.asarray(tab.get("frame_rotation", np.eye(D).tolist()), dtype=float)
+        t = np.asarray(tab.get("frame_translation_m", [0.0] * D), dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{path}: setup values must be numbers") from None
+    if scale.shape != (robot.num_actuators,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+        raise ConfigError(f"{path}: setup.tension_scale must be {robot.num_actuators} positive numbers")
+    if R.shape != (D, D) or t.shape != (D,) or not np.allclose(R.T @ R, np.eye(D), atol=1e-9) or np.linalg.det(R) < 0:
+        raise ConfigError(f"{path}: setup.frame_rotation must be a {D}x{D} rotation and frame_translation_m {D} numbers")
+    return SetupModel(Setup(robot, scale, R, t))
 
 
 def estimate_from_log(robot, filt, z):
@@ -219,28 +223,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      "filter in the config, else paper)")
     p.add_argument("--config", default=None, metavar="CONFIG.toml",
                      help="[robot] and [estimate] tables: the robot and the filter's noise keys")
+    p.add_argument("--setup", default=None, metavar="SETUP.toml",
+                     help="a calibration's setup.toml (contforce calibrate): the log's tensions are scaled and its "
+                     "poses are in that sensor frame; the force is estimated in the robot's base frame")
 
 
 def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from .. import atomic_write, build_filter, build_model, check_out_dir, read_text, sensor_covariance
+    from .. import atomic_write, build_filter, build_model, check_out_dir, sensor_covariance
 
     config = parse_estimate_config(read_text(args.config), source=args.config or "", filter=args.filter)
     robot = build_model(config.robot)
-    columns = log_columns(robot)
+    model = robot if args.setup is None else read_setup(args.setup, robot)
+    columns = log_columns(model)
     t, z, extra = read_log(args.log, columns, robot.measurement_space)
     entry = model_entry(config.robot.get("model", "planar"))
     if entry.log_limits is not None:
-        check_plausible(str(args.log), t, z, columns, entry.log_limits(robot))
+        limits = dict(entry.log_limits(robot))
+        if model is not robot:  # positions in the sensor's frame: its offset added to their reach
+            shift = float(np.linalg.norm(np.asarray(model.setup.frame_translation)))
+            limits = {c: (v + shift if c not in robot.actuator_names else v, m) for c, (v, m) in limits.items()}
+        check_plausible(str(args.log), t, z, columns, limits)
     if extra:
         print(f"contforce: note: not using column(s) {', '.join(extra)} of {args.log}", file=sys.stderr)
     out = check_out_dir(args.out)
     case = config.case
     Q = sensor_covariance(config.robot, case.params, case.sensor_covariance, robot)
-    filt = build_filter(case.params, Q / case.params["average"], robot, case.Sigma_F)
-    F_mean, F_cov, ok = estimate_from_log(robot, filt, z)
+    filt = build_filter(case.params, Q / case.params["average"], model, case.Sigma_F)
+    F_mean, F_cov, ok = estimate_from_log(model, filt, z)
     out.mkdir(parents=True, exist_ok=True)
     write_estimates(out / "estimates.csv", t, F_mean, F_cov, ok, robot.load_names)
     atomic_write(out / "config.json", json.dumps(
