@@ -5,6 +5,7 @@ Laplace covariance and an identifiability report."""
 
 from ._calibrate import Calibration as Calibration, calibrate as calibrate, kabsch as kabsch
 from ._data import StaticData as StaticData
+from ._model import SetupModel as SetupModel
 from ._simulate import simulate_static as simulate_static
 from ._parameters import (
     AbstractParameter as AbstractParameter,
@@ -13,7 +14,6 @@ from ._parameters import (
     Scale as Scale,
     SensorFrame as SensorFrame,
     Setup as Setup,
-    SetupModel as SetupModel,
     StiffnessScale as StiffnessScale,
     TendonAngle as TendonAngle,
     TendonOffset as TendonOffset,

@@ -117,9 +117,8 @@ def _force_crlb(setup, parameters, taus, F, Q, N, u, sigma, dims, names):
     n, d, p = model.num_actuators, model.load_dim, u.shape[0]
 
     def step_info(J, C, J_u):
-        top = jnp.concatenate([J, C, J_u], axis=1)
-        bottom = jnp.concatenate([jnp.eye(n), jnp.zeros((n, d + p))], axis=1)
-        A = jnp.concatenate([top, bottom], axis=0)
+        A_u = jnp.concatenate([J_u, jnp.zeros((n, p), J_u.dtype)], axis=0)
+        A = jnp.concatenate([model.measurement_jacobian(J, C), A_u], axis=1)
         info = A.T @ psd_solve(Q, A)
         I_tt, I_tx, I_xx = info[:n, :n], info[:n, n:], info[n:, n:]
         return symmetrize(I_xx - I_tx.T @ psd_solve(I_tt, I_tx))

@@ -18,13 +18,12 @@ import math
 from collections.abc import Callable, Sequence
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import jaxlie
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ..core import SO2, SO3, AbstractForceModel, Linearization, Prediction
+from ..core import SO2, SO3, AbstractForceModel
 
 
 def frame_dim(model: AbstractForceModel) -> int:
@@ -460,48 +459,3 @@ def _across(g):
     a = jnp.cross(g, e)
     a = a / jnp.linalg.norm(a)
     return a, jnp.cross(g, a)
-
-
-class SetupModel(AbstractForceModel):
-    r"""A `Setup` as a force-sensing model (`cf.AbstractForceModel`): the actuation is
-    the *measured* one (the tendons carry the tension scale times it), the output is
-    in the *sensor's* frame, the load in the base frame. Every filter, bound and
-    Monte Carlo of contforce runs on it, so a calibrated rig's log is filtered as it
-    was recorded. `linearize` is the model's own, mapped: $J_s = T J\,\mathrm{diag}(s)$,
-    $C_s = T C$ with T the tangent map of `Setup.to_sensor`."""
-
-    setup: Setup
-
-    @property
-    def num_actuators(self) -> int:
-        return self.setup.model.num_actuators
-
-    @property
-    def load_dim(self) -> int:
-        return self.setup.model.load_dim
-
-    @property
-    def load_names(self) -> tuple[str, ...]:
-        return self.setup.model.load_names
-
-    @property
-    def actuator_names(self) -> tuple[str, ...]:
-        return self.setup.model.actuator_names
-
-    @property
-    def output_space(self):
-        return self.setup.model.output_space
-
-    def predict(self, actuation, load):
-        s = self.setup
-        pred = s.model.predict(s.tension_scale * jnp.asarray(actuation, dtype=float), load)
-        return Prediction(s.to_sensor(pred.value), pred.result)
-
-    def linearize(self, actuation, load):
-        s = self.setup
-        lin = s.model.linearize(s.tension_scale * jnp.asarray(actuation, dtype=float), load)
-        space = self.output_space
-        value = s.to_sensor(lin.value)
-        T = jax.jacfwd(lambda v: space.residual(s.to_sensor(space.retract(lin.value, v)), value))(
-            jnp.zeros(space.dim, value.dtype))
-        return Linearization(value, T @ lin.J * s.tension_scale[None, :], T @ lin.C, lin.result)
