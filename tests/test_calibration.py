@@ -248,6 +248,25 @@ def test_force_bound_with_unknown_parameters_is_the_joint_information_bound():
 
     np.testing.assert_allclose(B.sigma_gradient, central_difference(rms_unknown, s0, 1e-7), rtol=1e-5)
 
+    # A trajectory whose load jumps after the first configuration: two unknown loads
+    # share the parameters; the bound is on the last one.
+    Fs = np.stack([F + 0.02, F, F])
+    rows2 = []
+    for t in range(T):
+        top = np.zeros((6, T * n + 2 * d + p))
+        k = 0 if t == 0 else 1
+        top[:, t * n:(t + 1) * n], top[:, T * n + k * d:T * n + (k + 1) * d] = J, C
+        top[:, T * n + 2 * d:] = np.eye(6)
+        bottom = np.zeros((n, T * n + 2 * d + p))
+        bottom[:, t * n:(t + 1) * n] = np.eye(n)
+        rows2.append(np.concatenate([top, bottom]))
+    info2 = sum(A.T @ W @ A for A in rows2)
+    info2[T * n + 2 * d:, T * n + 2 * d:] += np.diag(1 / s0**2)
+    last = slice(T * n + d, T * n + 2 * d)
+    B2 = cal.force_crlb(setup, params, taus, Fs, Q)
+    np.testing.assert_allclose(B2.unknown, np.linalg.inv(info2)[last, last], rtol=1e-9)
+    np.testing.assert_allclose(B2.known, cf.trajectory_force_crlb(model, taus[1:], F, Q), rtol=1e-9)
+
 
 def test_gravity_direction_tilts_gravity_across_itself():
     robot = cf.SpatialTendonRobot(density=7800.0, gravity=(0.0, -9.81, 0.0))

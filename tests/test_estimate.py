@@ -166,3 +166,21 @@ def test_estimate_in_a_calibrated_sensor_frame(tmp_path, run_cli, simulated_log)
     status, _, err = run_cli("estimate", tmp_path / "camera.csv", "--out", tmp_path / "est2", "--config", cfg,
                              "--setup", tmp_path / "bad.toml")
     assert status == 2 and "must be a 2x2 rotation" in err
+
+
+@pytest.mark.slow
+def test_estimate_with_uncertain_stiffness_writes_its_estimate(tmp_path, run_cli, simulated_log):
+    """`[uncertainty]` and `parameters = "estimate"`: the stiffness is estimated with the
+    load and written after it; the log's robot is the nominal one, so its estimated
+    change is within 3σ of zero and the force as before near the true 100 mN."""
+    log, _, _ = simulated_log
+    cfg = tmp_path / "est.toml"
+    cfg.write_text("[estimate]\naverage = 100\nfilter = 'recursive'\nparameters = 'estimate'\n\n"
+                   "[[uncertainty.parameters]]\nkind = 'stiffness_scale'\nsigma = 0.1\n")
+    status, out, err = run_cli("estimate", log, "--out", tmp_path / "est", "--config", cfg)
+    assert status == 0, err
+    rows = read_csv(tmp_path / "est" / "estimates.csv")
+    last = rows[-1]
+    d, var = float(last["d_bending_stiffness_scale"]), float(last["var_d_bending_stiffness_scale"])
+    assert abs(d) < 3 * var**0.5 and var < 0.1**2
+    assert abs(float(last["Fx"]) - 0.1) < 0.03 and "estimated change" in out

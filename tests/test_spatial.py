@@ -479,3 +479,64 @@ def test_shape_sensor_with_a_point_load_at_every_disc_matches_scipy():
         SHAPE.estimating("point", 0.1, direction=[0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="not a wrench"):
         SHAPE.estimating("wrench", direction=[1.0, 0.0, 0.0])
+
+
+# ---------------------------------------------------------------------------------------
+# Discs: tension lost to friction at each disc, and the discs' weight
+
+
+@pytest.mark.slow
+def test_friction_at_the_discs_is_a_tendon_ending_at_every_disc():
+    """A tendon keeping e^(−μ) of its tension at each disc it passes is, for the rod, a
+    bundle of tendons on its routing, one ending at each disc with the tension lost
+    there and one at its end with the rest; each disc's weight is a point force at
+    it. The friction model (one tendon, per-piece tensions) against that bundle (more
+    tendons, each an ordinary ending)."""
+    L, discs, mu = 0.242, 3, np.array([0.1, 0.04])
+    at = [L * (k + 1) / discs for k in range(discs)]
+    tendons = [Tendon.helical(RHO, 0.3, 8.0), Tendon.straight([0.0, RHO])]
+    gravity, mass = (0.0, -9.81, 0.0), 2e-3
+    robot = SpatialTendonRobot(tendons=tendons, discs=discs, disc_friction=mu, disc_mass=mass, gravity=gravity)
+    tau = np.array([1.2, 0.7])
+    bundle, tensions = [], []
+    for k, t in enumerate(tendons):
+        kept = np.exp(-mu[k] * np.arange(discs))  # the tension's share along each piece
+        for j, s in enumerate(at):
+            share = kept[j] - (kept[j + 1] if j + 1 < discs else 0.0)
+            bundle.append(Tendon(t.routing, end=None if j + 1 == discs else s))
+            tensions.append(tau[k] * share)
+    reference = SpatialTendonRobot(tendons=bundle, gravity=gravity)
+    weights = [(s, mass * np.asarray(gravity)) for s in at]
+    F = np.array([0.02, -0.01, 0.03])
+    sol = robot.solve(tau, F, sample_at=at)
+    ref_sol = reference.solve(np.asarray(tensions), F, point_forces=weights, sample_at=at)
+    assert bool(sol.converged) and bool(ref_sol.converged)
+    np.testing.assert_allclose(np.asarray(sol.positions), np.asarray(ref_sol.positions), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.asarray(sol.rotation), np.asarray(ref_sol.rotation), rtol=0, atol=1e-9)
+    # friction changes the shape: the comparison can fail
+    plain = SpatialTendonRobot(tendons=tendons, discs=discs, disc_mass=mass, gravity=gravity)
+    assert np.abs(np.asarray(plain.solve(tau, F, sample_at=at).position - sol.position)).max() > 1e-3
+
+
+@pytest.mark.slow
+def test_the_tip_derivative_with_respect_to_disc_friction_matches_central_differences():
+    tendons = [Tendon.helical(RHO, 0.3, 8.0), Tendon.straight([0.0, RHO])]
+    tau, F, mu = np.array([1.2, 0.7]), np.array([0.02, -0.01, 0.03]), np.array([0.1, 0.04])
+
+    def tip(m):
+        r = SpatialTendonRobot(tendons=tendons, discs=4, disc_friction=m, disc_mass=2e-3, gravity=(0.0, -9.81, 0.0))
+        return r.solve(tau, F).position
+
+    from helpers import central_difference
+
+    np.testing.assert_allclose(jax.jacfwd(tip)(jnp.asarray(mu)), central_difference(tip, mu, 1e-6),
+                               rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(discs=0), "discs"), (dict(discs=[0.1, 0.05]), "discs"), (dict(discs=[0.3]), "discs"),
+    (dict(disc_friction=[0.1, 0.2]), "disc_friction"), (dict(disc_mass=-1e-3), "disc_mass"),
+])
+def test_bad_discs_raise_naming_the_field(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SpatialTendonRobot(**kwargs)

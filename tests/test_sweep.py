@@ -50,6 +50,7 @@ position_sigma_mm = [0.5, 2.0]
 """
 
 
+@pytest.mark.slow
 def test_grid_config_expands_into_configurations(tmp_path, run_cli):
     """A list-valued key expands into a grid. (In-process, and the first sweep of this
     file: it compiles the programs the default sweep's subprocess below then loads from

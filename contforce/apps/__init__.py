@@ -21,6 +21,22 @@ from ._cases import (
     check_case_value as check_case_value,
     resolve_case as resolve_case,
 )
+from ._parameters import (
+    PARAMETER_KEYS as PARAMETER_KEYS,
+    TRUTH_KEYS as TRUTH_KEYS,
+    parameter as parameter,
+    parse_parameter_tables as parse_parameter_tables,
+    truth_coordinates as truth_coordinates,
+)
+from ._uncertainty import (
+    TREATMENTS as TREATMENTS,
+    UNCERTAINTY_KEYS as UNCERTAINTY_KEYS,
+    UncertainModels as UncertainModels,
+    check_treatment as check_treatment,
+    parse_uncertainty as parse_uncertainty,
+    treated_filter as treated_filter,
+    uncertain_models as uncertain_models,
+)
 from ._io import (
     atomic_write as atomic_write,
     check_out_dir as check_out_dir,

@@ -9,6 +9,7 @@ from typing import Any
 
 from ._config import ConfigError, check_type
 from ._registry import FILTER_KEYS, FILTERS, fill_filter_defaults, model_entry, process_keys, sensor_keys
+from ._uncertainty import CASE_KEYS as UNCERTAINTY_CASE_KEYS, TREATMENTS
 
 #: Matrix-valued case keys (SI), which override the σ keys when given.
 MATRIX_KEYS = {
@@ -37,6 +38,7 @@ def case_keys(robot: dict) -> dict[str, tuple[type, Any, str]]:
         "Sigma_F_mN2": FILTER_KEYS["Sigma_F_mN2"],
         **process_keys(robot),
         **{k: v for k, v in FILTER_KEYS.items() if k != "Sigma_F_mN2"},
+        **UNCERTAINTY_CASE_KEYS,
         "converge_threshold_mN": (float, 5.0, "|error| below which a trial counts as converged (mN)"),
     }
 
@@ -57,7 +59,9 @@ def check_case_value(where: str, key: str, value, keys: dict):
     value = check_type(where, value, kind)
     if key in POSITIVE and value <= 0:
         raise ConfigError(f"{where} must be positive, got {value!r}")
-    if key in ("jump_window", "process_force_sigma_mN") and value < 0:
+    if key == "parameters" and value not in TREATMENTS:
+        raise ConfigError(f"{where} must be one of {', '.join(TREATMENTS)}, got {value!r}")
+    if key in ("jump_window", "process_force_sigma_mN", "parameter_walk") and value < 0:
         raise ConfigError(f"{where} must be zero or positive, got {value!r}")
     if key == "filter" and value not in FILTERS:
         raise ConfigError(f"{where} must be one of {', '.join(FILTERS)}, got {value!r}")

@@ -71,7 +71,8 @@ def config_reference() -> str:
             f"### `[sensors]` keys ({name})",
             key_table("key", study_keys(robot)),
         ]
-    from .commands.calibrate import CALIBRATION_KEYS, PARAMETER_KEYS
+    from ._parameters import PARAMETER_KEYS
+    from .commands.calibrate import CALIBRATION_KEYS
 
     out += ["## `[calibration]` (`contforce calibrate`)",
             "Besides these, the noise of one row: the robot model's sensor σ keys (as in a case).",
@@ -80,6 +81,21 @@ def config_reference() -> str:
             "Each has a `kind`; tendons are numbered from 1. A default of — is required (a tension "
             "scale without `tendon` is one scale for every tendon)."]
     for kind, keys in PARAMETER_KEYS.items():
+        out += [key_table(f"`kind = \"{kind}\"`", keys)]
+    from ._parameters import TRUTH_KEYS
+    from ._uncertainty import CASE_KEYS, UNCERTAINTY_KEYS
+
+    out += ["## `[uncertainty]` (`contforce sweep`, `contforce estimate`)",
+            "The robot's uncertain parameters. A case's (or `[estimate]`'s) `parameters` key says what its "
+            "filter does with them (the keys below). In a sweep, a mismatch study: the truth is simulated with "
+            "each parameter at its `truth`, and the summary's bound is the one with the parameters unknown "
+            "under their prior; `estimate` takes no truth (the log is the truth).",
+            key_table("key", UNCERTAINTY_KEYS),
+            key_table("case key", CASE_KEYS),
+            "### `[[uncertainty.parameters]]` tables",
+            "The kinds of `[[calibration.parameters]]` with their keys; in a sweep every kind but "
+            "`sensor_frame` and `gravity_direction`, each with its truth:"]
+    for kind, keys in TRUTH_KEYS.items():
         out += [key_table(f"`kind = \"{kind}\"`", keys)]
     out += ["## Matrix keys (cases, `[defaults]`, `[estimate]`)",
             key_table("key", {k: (list, None, v) for k, v in MATRIX_KEYS.items()})]

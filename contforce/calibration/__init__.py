@@ -1,7 +1,8 @@
 """Calibration: a model's uncertain parameters (stiffness, tendon routing, tension
 scales, the sensor's frame, any array field) with Gaussian priors, fitted to static
 data by regularised nonlinear least squares through the rod's solve, with their
-Laplace covariance and an identifiability report."""
+Laplace covariance and an identifiability report; their uncertainty carried into
+the estimates (`UncertainModel`, estimated with the load or considered)."""
 
 from ._calibrate import Calibration as Calibration, calibrate as calibrate, kabsch as kabsch
 from ._data import StaticData as StaticData
@@ -9,6 +10,7 @@ from ._model import SetupModel as SetupModel
 from ._simulate import simulate_static as simulate_static
 from ._parameters import (
     AbstractParameter as AbstractParameter,
+    FrictionLoss as FrictionLoss,
     GravityDirection as GravityDirection,
     Offset as Offset,
     Scale as Scale,
@@ -25,4 +27,10 @@ from ._bounds import (
     ParameterLinearization as ParameterLinearization,
     force_crlb as force_crlb,
     linearize_parameters as linearize_parameters,
+)
+from ._uncertain import (
+    AbstractTreatment as AbstractTreatment,
+    ConsiderParameters as ConsiderParameters,
+    EstimateParameters as EstimateParameters,
+    UncertainModel as UncertainModel,
 )

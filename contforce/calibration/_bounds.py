@@ -86,11 +86,14 @@ class ParameterBound(eqx.Module):
 
 def force_crlb(setup: Setup, parameters: Sequence[AbstractParameter], actuation, load, Q, *,
                num_measurements: int = 1, u=None) -> ParameterBound:
-    """The bound on the load at `load` (d,) from measurements at `actuation`: (n,)
-    for `num_measurements` measurements of one configuration, or (T, n) for one
-    measurement at each of T configurations (a trajectory with a static load), each
-    with covariance Q and its own unknown τ; the parameters at `u` (default their
-    prior mean) with their priors. See the module docstring."""
+    """The bound on the load from measurements at `actuation`: (n,) for
+    `num_measurements` measurements of one configuration, or (T, n) for one
+    measurement at each of T configurations, each with covariance Q and its own unknown
+    τ; the parameters at `u` (default their prior mean) with their priors. `load` (d,)
+    is a static load; a (T, d) load is a trajectory (a scenario's `F`): each run of
+    equal rows is one unknown load, the parameters are shared by all of them, and the
+    bound is on the last run's (what a filter tracking the load reports at the end).
+    See the module docstring."""
     parameters = tuple(parameters)
     model = setup.model
     check_covariance("force_crlb: Q", Q, model.measurement_space.dim)
@@ -101,20 +104,30 @@ def force_crlb(setup: Setup, parameters: Sequence[AbstractParameter], actuation,
                          f"{model.num_actuators}), got {np.shape(actuation)}")
     if int(num_measurements) < 1:
         raise ValueError(f"force_crlb: num_measurements must be >= 1, got {num_measurements!r}")
+    F = np.asarray(load, dtype=float)
+    d = model.load_dim
+    if F.shape == (d,):
+        F = np.broadcast_to(F, (tau.shape[0], d))
+    elif F.shape != (tau.shape[0], d):
+        raise ValueError(f"force_crlb: load must have shape ({d},) or ({tau.shape[0]}, {d}), got {np.shape(load)}")
+    # the runs of equal loads, numbered 0 … S−1 (the last one's load is bounded)
+    segment = np.concatenate([[0], np.cumsum(np.any(F[1:] != F[:-1], axis=1))])
     u = (jnp.concatenate([p.prior_mean(setup) for p in parameters]) if u is None
          else jnp.asarray(u, dtype=float))
     sigma = jnp.concatenate([p.prior_sigma(model) for p in parameters])
     dims = tuple(p.dim(model) for p in parameters)
     names = tuple(type(p).__name__ if p.dim(model) > 1 else p.names(model)[0] for p in parameters)
-    return _force_crlb(setup, parameters, jnp.asarray(tau), jnp.asarray(load, dtype=float),
-                       jnp.asarray(Q, dtype=float), float(num_measurements), u, sigma, dims, names)
+    return _force_crlb(setup, parameters, jnp.asarray(tau), jnp.asarray(F), jnp.asarray(Q, dtype=float),
+                       float(num_measurements), u, sigma, dims, names, jnp.asarray(segment),
+                       int(segment[-1]) + 1)
 
 
 @eqx.filter_jit
-def _force_crlb(setup, parameters, taus, F, Q, N, u, sigma, dims, names):
-    lins = jax.vmap(lambda t: _linearize(setup, parameters, t, F, u))(taus)
+def _force_crlb(setup, parameters, taus, Fs, Q, N, u, sigma, dims, names, segment, num_segments: int):
+    lins = jax.vmap(lambda t, f: _linearize(setup, parameters, t, f, u))(taus, Fs)
     model = setup.model
     n, d, p = model.num_actuators, model.load_dim, u.shape[0]
+    S = num_segments
 
     def step_info(J, C, J_u):
         A_u = jnp.concatenate([J_u, jnp.zeros((n, p), J_u.dtype)], axis=0)
@@ -123,17 +136,26 @@ def _force_crlb(setup, parameters, taus, F, Q, N, u, sigma, dims, names):
         I_tt, I_tx, I_xx = info[:n, :n], info[:n, n:], info[n:, n:]
         return symmetrize(I_xx - I_tx.T @ psd_solve(I_tt, I_tx))
 
-    info = N * jnp.sum(jax.vmap(step_info)(lins.J, lins.C, lins.J_u), axis=0)  # on (F, u)
-
-    I_FF, I_Fu, I_uu = info[:d, :d], info[:d, d:], info[d:, d:]
+    infos = N * jax.vmap(step_info)(lins.J, lins.C, lins.J_u)  # (T, d + p, d + p) on (F_t, u)
+    # Each step's information placed on (F_0 … F_{S−1}, u): its run's load and the parameters.
+    rows = jnp.concatenate([(segment * d)[:, None] + jnp.arange(d)[None, :],
+                            jnp.broadcast_to(S * d + jnp.arange(p), (segment.shape[0], p))], axis=1)
+    place = jax.nn.one_hot(rows, S * d + p, dtype=infos.dtype)  # (T, d + p, S d + p)
+    info = jnp.einsum("tai,tab,tbj->ij", place, infos, place)
+    last = jnp.arange((S - 1) * d, S * d)
+    others = jnp.arange(S * d + p)[:(S - 1) * d]  # the earlier runs' loads, always unknown
+    I_FF = info[last][:, last]
 
     def bound(sig, free):
-        """The load block of the inverse with the coordinates `free` unknown (the
-        others known: dropped from the Schur complement)."""
-        m = free.astype(info.dtype)
-        I_um = I_uu * m[:, None] * m[None, :] + jnp.diag(jnp.where(free, 1 / sig**2, 1.0))
-        I_Fm = I_Fu * m[None, :]
-        return symmetrize(jnp.linalg.inv(I_FF - I_Fm @ psd_solve(I_um, I_Fm.T)))
+        """The last load's block of the inverse with the parameter coordinates `free`
+        unknown (the others known: dropped from the Schur complement)."""
+        m = jnp.concatenate([jnp.ones(others.shape[0], info.dtype), free.astype(info.dtype)])
+        rest = jnp.concatenate([others, S * d + jnp.arange(p)])
+        I_rr = info[rest][:, rest] * m[:, None] * m[None, :]
+        I_rr = I_rr + jnp.diag(jnp.concatenate([jnp.zeros(others.shape[0], info.dtype),
+                                                jnp.where(free, 1 / sig**2, 1.0)]))
+        I_Fr = info[last][:, rest] * m[None, :]
+        return symmetrize(jnp.linalg.inv(I_FF - I_Fr @ psd_solve(I_rr, I_Fr.T)))
 
     everything = jnp.ones(p, bool)
     known = symmetrize(jnp.linalg.inv(I_FF))

@@ -404,6 +404,47 @@ class SensorFrame(AbstractParameter):
         return np.asarray(rot + list(np.asarray(t) - t0))
 
 
+class FrictionLoss(AbstractParameter):
+    """The tension a tendon loses to friction at each disc it passes (the robot's
+    `disc_friction` μ: e^(−μ) kept per disc; 0.04 ≈ 4 %), for every tendon
+    (`tendon=None`, one coordinate) or tendon `tendon` (0-based) alone:
+    μ ~ N(`mean`, `sigma`²). For a robot with discs (`discs=`)."""
+
+    sigma: float = eqx.field(static=True)
+    mean: float = eqx.field(static=True)
+    tendon: int | None = eqx.field(static=True)
+
+    def __init__(self, sigma: float, *, tendon: int | None = None, mean: float = 0.0):
+        _positive_sigma("FrictionLoss", sigma)
+        if not math.isfinite(mean):
+            raise ValueError(f"FrictionLoss: mean must be finite, got {mean!r}")
+        self.sigma, self.mean = float(sigma), float(mean)
+        self.tendon = None if tendon is None else int(tendon)
+
+    def dim(self, model):
+        return 1
+
+    def names(self, model):
+        return ("friction_loss",) if self.tendon is None else (f"friction_loss_{self.tendon + 1}",)
+
+    def prior_mean(self, setup):
+        return jnp.full(1, self.mean)
+
+    def prior_sigma(self, model):
+        return jnp.full(1, self.sigma)
+
+    def check(self, model):
+        if not getattr(model, "discs", ()):
+            raise ValueError(f"FrictionLoss: the {type(model).__name__} has no discs (give discs=...)")
+        if self.tendon is not None and not 0 <= self.tendon < model.num_actuators:
+            raise ValueError(f"FrictionLoss: tendon must be in 0..{model.num_actuators - 1}, got {self.tendon}")
+
+    def apply(self, setup, u):
+        mu = setup.model.disc_friction
+        mu = jnp.full_like(mu, u[0]) if self.tendon is None else mu.at[self.tendon].set(u[0])
+        return eqx.tree_at(lambda st: st.model.disc_friction, setup, mu)
+
+
 def setup_at(setup: Setup, parameters: Sequence[AbstractParameter], u) -> Setup:
     """`setup` with the parameters' coordinates set to `u` (p,)."""
     k = 0

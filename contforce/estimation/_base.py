@@ -106,12 +106,17 @@ def linearized_measurement(model, x):
     return model.measurement(lin.value, x[:n]), model.measurement_jacobian(lin.J, lin.C), lin.result
 
 
-def joseph_update(x_prior, P_prior, H, residual, Q):
-    r"""The Kalman update with the Joseph-form covariance (stable for any gain):
+def joseph_update(x_prior, P_prior, H, residual, Q, updated=None):
+    r"""The Kalman update with the Joseph-form covariance (valid for any gain):
     $S = HP^-H^\top + Q$, $K = P^-H^\top S^{-1}$, $x = x^- + K r$,
-    $P = (I-KH)P^-(I-KH)^\top + KQK^\top$. Returns `(x, P, S, K)`."""
+    $P = (I-KH)P^-(I-KH)^\top + KQK^\top$. With `updated` (k,) booleans, the rows
+    of K for the other states are zeroed (the Schmidt–Kalman update of consider
+    states: their mean and covariance kept, their cross-covariance updated).
+    Returns `(x, P, S, K)`."""
     S = symmetrize(H @ P_prior @ H.T + Q)
     K = psd_solve(S, H @ P_prior).T
+    if updated is not None:
+        K = jnp.where(updated[:, None], K, 0.0)
     x = x_prior + K @ residual
     A = jnp.eye(P_prior.shape[0]) - K @ H
     P = symmetrize(A @ P_prior @ A.T + K @ Q @ K.T)

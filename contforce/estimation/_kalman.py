@@ -60,7 +60,10 @@ class _RandomWalkFilter(AbstractForceFilter):
     (50 mN)² per axis: the paper's forces, up to 100 mN per axis, lie within 2σ, where
     the paper's Σ_F = (10 mN)² is far too confident for test 2; much wider priors put
     the UKF's sigma points past the robot's buckling load, ≈ 0.18 N, where the model
-    has no solution); `F0` the initial force (default 0); `tau0_scale`.
+    has no solution); `F0` the initial force (default 0); `tau0_scale`; `consider`
+    (default 0): the last `consider` components of the load are *consider* states
+    (the Schmidt–Kalman filter, `cf.calibration.ConsiderParameters`): never updated,
+    their cross-covariance with the others carried.
     """
 
     Q: Float[Array, "m m"]
@@ -69,6 +72,11 @@ class _RandomWalkFilter(AbstractForceFilter):
     P_F0: Float[Array, "d d"] | float = 0.05**2
     F0: Float[Array, " d"] | float = 0.0
     tau0_scale: float = 100.0
+    consider: int = 0
+
+    def _updated(self, k: int):
+        """Which of the k states an update changes (all but the consider states)."""
+        return jnp.arange(k) < k - self.consider
 
     def _prior(self, model) -> GaussianState:
         """The state before the first measurement (the force prior)."""
@@ -117,11 +125,14 @@ class JumpTest(eqx.Module):
     statistics restart.
 
     **Arguments:** `window` (M ≥ 1, candidate jump times); `threshold` (default 16, a
-    χ²₂ tail of e⁻⁸ = 3.4·10⁻⁴ per candidate).
+    χ²₂ tail of e⁻⁸ = 3.4·10⁻⁴ per candidate); `components` (default None: every load
+    component): the first `components` of the load may jump, the rest (an
+    `UncertainModel`'s parameters) may not.
     """
 
     window: int = eqx.field(static=True)
     threshold: float = 16.0
+    components: int | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         if self.window < 1:
@@ -134,11 +145,14 @@ class JumpTest(eqx.Module):
 
     def correct(self, stats: JumpStatistics, started, x, P, H, S, K, nu, n: int, P_F0):
         """Add this step's innovation to every candidate's statistics and, if the test
-        fires, correct `(x, P)` by the most likely jump: `(x, P, statistics)`."""
-        k, d = x.shape[0], P_F0.shape[0]
+        fires, correct `(x, P)` by the most likely jump: `(x, P, statistics)`. `P_F0`
+        is the load's prior (its block of the jumping components is used)."""
+        d = P_F0.shape[0] if self.components is None else self.components
+        P_F0 = P_F0[:d, :d]
+        k = x.shape[0]
         eye_d = jnp.eye(d)
         # A new candidate: a jump just before this measurement (not at the first step).
-        E0 = jnp.zeros((k, d)).at[n:].set(eye_d)
+        E0 = jnp.zeros((k, d)).at[n:n + d].set(eye_d)
         E = jnp.concatenate([stats.E[1:], E0[None]])
         dsum = jnp.concatenate([stats.d[1:], jnp.zeros((1, d))])
         Cm = jnp.concatenate([stats.C[1:], jnp.zeros((1, d, d))])
@@ -180,8 +194,9 @@ class RecursiveEKF(_RandomWalkFilter):
     jump_test: JumpTest | None
 
     def __init__(self, Q, W_tau, W_F, P_F0=0.05**2, F0=0.0, tau0_scale=100.0, jump_window: int = 0,
-                 jump_threshold: float | None = None, *, jump_test: JumpTest | None = None):
+                 jump_threshold: float | None = None, *, jump_test: JumpTest | None = None, consider: int = 0):
         self.Q, self.W_tau, self.W_F, self.P_F0, self.F0, self.tau0_scale = Q, W_tau, W_F, P_F0, F0, tau0_scale
+        self.consider = consider
         if jump_test is not None and jump_window:
             raise ValueError("RecursiveEKF: give jump_test, or jump_window and jump_threshold, not both")
         if jump_test is None and jump_window:
@@ -198,14 +213,14 @@ class RecursiveEKF(_RandomWalkFilter):
         state = self._prior(model)
         if self.jump_test is None:
             return state
-        return GaussianState(state.x, state.P, state.started,
-                             self.jump_test.init(state.x.shape[0], model.load_dim))
+        d = model.load_dim if self.jump_test.components is None else self.jump_test.components
+        return GaussianState(state.x, state.P, state.started, self.jump_test.init(state.x.shape[0], d))
 
     def step(self, model, state, z):
         x_prior, P_prior = self._predict(model, state, z)
         h, H, result = linearized_measurement(model, x_prior)
         nu = model.residual(z, h)
-        x, P, S, K = joseph_update(x_prior, P_prior, H, nu, self.Q)
+        x, P, S, K = joseph_update(x_prior, P_prior, H, nu, self.Q, self._updated(x_prior.shape[0]))
         jump = None
         if self.jump_test is not None:
             x, P, jump = self.jump_test.correct(state.jump, state.started, x, P, H, S, K, nu,
@@ -315,7 +330,8 @@ class IteratedEKF(_RandomWalkFilter):
             x_i, P, cost_i, result = carry
             h, H, result_i = linearized_measurement(model, x_i)
             residual = model.residual(z, h) - H @ (x_prior - x_i)
-            x_next, P_next, _, _ = joseph_update(x_prior, P_prior, H, residual, self.Q)
+            x_next, P_next, _, _ = joseph_update(x_prior, P_prior, H, residual, self.Q,
+                                                 self._updated(x_prior.shape[0]))
             result_i = with_finite_check(result_i, x_next, P_next)
             first = i == 0
             # The first iterate is the EKF update and must succeed; a later
@@ -371,7 +387,9 @@ class UnscentedKF(_RandomWalkFilter):
         dx = points - x_prior[None]
         S = symmetrize((w_c[:, None] * dz).T @ dz + self.Q)
         P_xz = (w_c[:, None] * dx).T @ dz
-        K = psd_solve(S, P_xz.T).T
+        K = jnp.where(self._updated(k)[:, None], psd_solve(S, P_xz.T).T, 0.0)
         x = x_prior + K @ model.residual(z, z_hat)
-        P = symmetrize(P_prior - K @ S @ K.T)
+        # P⁻ − K Pxzᵀ − Pxz Kᵀ + K S Kᵀ: P⁻ − KSKᵀ for the optimal gain, and right for
+        # a gain with consider rows zeroed.
+        P = symmetrize(P_prior - K @ P_xz.T - P_xz @ K.T + K @ S @ K.T)
         return self._finish(model, state, GaussianState(x, P, jnp.array(True)), first_failure(pred.result))

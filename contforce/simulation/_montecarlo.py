@@ -80,10 +80,16 @@ def monte_carlo(
     batch_size: int = 256,
     device_batch: int | None = None,
     converge_threshold: float = 5e-3,
+    truth=None,
 ) -> MonteCarloResult:
     """Run `num_trials` trials of `filt` on noisy measurements of `scenario`.
 
-    **Arguments:** `robot` any model (`cf.AbstractForceModel`); `Q_sensor` the covariance of one raw measurement; each step's
+    **Arguments:** `robot` any model (`cf.AbstractForceModel`), the one the filter
+    runs on; `truth` the model that simulates the measurements (default `robot`; a
+    mismatch study gives the true rig here and the filter's belief as `robot`: they
+    share the measurement space, and where the filter's load is longer than the
+    scenario's, as a `cf.calibration.UncertainModel`'s [F; δu], the scenario's d
+    components are the ones reported); `Q_sensor` the covariance of one raw measurement; each step's
     measurement is the mean of `num_average` raw ones (tell the filter
     `Q_sensor/num_average`); `seed`; `batch_size` trials brought back to the host at a
     time (bounds memory). `device_batch`: trials per compiled call, the last call
@@ -98,8 +104,16 @@ def monte_carlo(
     if num_trials < 1 or batch_size < 1 or num_average < 1 or (device_batch is not None and device_batch < 1):
         raise ValueError("num_trials, batch_size, device_batch and num_average must be positive integers")
     check_model(robot, "robot")
+    truth = robot if truth is None else truth
+    check_model(truth, "truth")
+    if truth.measurement_space.dim != robot.measurement_space.dim or truth.num_actuators != robot.num_actuators:
+        raise ValueError("truth and robot must measure the same things (measurement spaces of tangent dimension "
+                         f"{truth.measurement_space.dim} and {robot.measurement_space.dim})")
+    d = np.shape(scenario.F)[-1]
+    if robot.load_dim < d:
+        raise ValueError(f"the filter's model estimates {robot.load_dim} load components, the scenario has {d}")
     check_covariance("Q_sensor", Q_sensor, robot.measurement_space.dim)
-    z_true, ok_true = true_measurements(robot, scenario)
+    z_true, ok_true = true_measurements(truth, scenario)
     if not bool(jnp.all(ok_true)):
         bad = int(np.argmin(np.asarray(ok_true)))
         raise ValueError(f"scenario {scenario.name!r}: the model does not solve at step {bad}")
@@ -111,7 +125,7 @@ def monte_carlo(
         width = _call_width(stop - start, batch_size) if device_batch is None else device_batch
         calls = [run_trials(filt, robot, z_true, Q_sensor, average, seed, jnp.arange(s, s + width))
                  for s in range(start, stop, width)]  # dispatched asynchronously
-        calls = [(out.F_mean, out.F_cov, out.ok) for out in calls]  # `ok` on the device, at the call's width
+        calls = [(out.F_mean[..., :d], out.F_cov[..., :d, :d], out.ok) for out in calls]  # at the call's width
         for s, out in zip(range(start, stop, width), jax.device_get(calls)):
             parts.append([a[: min(width, stop - s)] for a in out])
     F_est, F_cov, ok = (np.concatenate(p) for p in zip(*parts))

@@ -1,5 +1,5 @@
-"""Where the spatial backbone is cut: tendon terminations, point loads and sample
-points split it into pieces, each integrated with its share of the steps."""
+"""Where the spatial backbone is cut: tendon terminations, point loads, sample points
+and the discs split it into pieces, each integrated with its share of the steps."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ class Cut(NamedTuple):
     loads: tuple[int, ...]  # indices of the point forces applied here
     samples: tuple[int, ...]  # indices of the sample points here
     tip: bool
+    disc: bool = False  # a disc here: the continuing tendons lose tension to friction
 
 
 class Piece(NamedTuple):
@@ -25,13 +26,15 @@ class Piece(NamedTuple):
     steps: int
     active: tuple[int, ...]  # tendons along this piece
     cut: Cut
+    discs_passed: int = 0  # the discs before this piece (each a friction drop)
 
 
 def layout(ends: tuple[float | None, ...], length: float, load_at: tuple[float, ...],
-           sample_at: tuple[float, ...], solver: SpatialSolver) -> tuple[Piece, ...]:
+           sample_at: tuple[float, ...], solver: SpatialSolver, discs: tuple[float, ...] = ()) -> tuple[Piece, ...]:
     """The pieces of the backbone between cuts, from static arc lengths (m): tendon
-    `ends` (None = tip), point-load positions and sample positions. A position within
-    1e-12 L of the tip is the tip."""
+    `ends` (None = tip), point-load positions, sample positions and `discs` (where
+    tendons lose tension to friction). A position within 1e-12 L of the tip is the
+    tip."""
     tol = 1e-12 * length
 
     def key(s):
@@ -40,7 +43,8 @@ def layout(ends: tuple[float | None, ...], length: float, load_at: tuple[float, 
     ends = tuple(key(s) for s in ends)
     load_at = tuple(key(s) for s in load_at)
     sample_at = tuple(key(s) for s in sample_at)
-    interior = sorted({s for s in (*ends, *load_at, *sample_at) if s is not None})
+    discs = tuple(key(s) for s in discs)
+    interior = sorted({s for s in (*ends, *load_at, *sample_at, *discs) if s is not None})
     pieces = []
     start = 0.0
     for s in [*interior, None]:
@@ -55,8 +59,10 @@ def layout(ends: tuple[float | None, ...], length: float, load_at: tuple[float, 
             loads=tuple(j for j, a in enumerate(load_at) if a == s),
             samples=tuple(j for j, a in enumerate(sample_at) if a == s),
             tip=s is None,
+            disc=s is not None and s in discs,
         )
-        pieces.append(Piece(start, s, steps, active, cut))
+        passed = sum(1 for a in discs if a is not None and a <= start + tol)
+        pieces.append(Piece(start, s, steps, active, cut, passed))
         start = stop
     return tuple(pieces)
 
@@ -76,7 +82,8 @@ def groups(pieces: tuple[Piece, ...]) -> list[tuple[Piece, ...]]:
     for piece in pieces:
         last = groups[-1] if groups else None
         if (last is not None and simple(last[-1]) and piece.steps == last[-1].steps
-                and piece.active == last[-1].active):
+                and piece.active == last[-1].active
+                and (len(last) == 1 or last[-1].cut.disc == last[0].cut.disc)):
             last.append(piece)
         else:
             groups.append([piece])

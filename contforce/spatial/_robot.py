@@ -54,6 +54,12 @@ class SpatialTendonRobot(AbstractForceModel):
         extensible, shearable Cosserat rod.
     - `density` (kg/m³) and `gravity` (m/s², world): the rod's own weight per unit
         length, ρ A g. `distributed_force` (N/m, world): any further uniform load.
+    - `discs`: the spacer discs the tendons run through, their arc lengths (m,
+        static) or a count k (k evenly spaced discs, L/k … L); default none. At each
+        disc a tendon passing it loses tension to friction at its guide, keeping
+        $e^{-\mu}$ of it (`disc_friction` μ, a scalar or one per tendon, default 0;
+        μ = 0.04 ≈ 4 % per disc, capstan-like), the drop pulling on the disc along the
+        tendon; each disc weighs `disc_mass` (kg, default 0) under `gravity`.
     - `kink_forces`: include the push of the continuing tendons where another tendon
         ends (default True); False leaves it out, as the 2011
         model does.
@@ -88,6 +94,9 @@ class SpatialTendonRobot(AbstractForceModel):
     density: Float[Array, ""]
     gravity: Float[Array, "3"]
     distributed_force: Float[Array, "3"]
+    discs: tuple[float, ...] = eqx.field(static=True)
+    disc_friction: Float[Array, " n"]
+    disc_mass: Float[Array, ""]
     tendons: tuple[Tendon, ...]
     outer_radius: Float[Array, ""] | None
     inner_radius: Float[Array, ""] | None
@@ -117,6 +126,9 @@ class SpatialTendonRobot(AbstractForceModel):
         density: ArrayLike = 0.0,
         gravity: ArrayLike = (0.0, 0.0, 0.0),
         distributed_force: ArrayLike = (0.0, 0.0, 0.0),
+        discs: int | Sequence[float] | None = None,
+        disc_friction: ArrayLike = 0.0,
+        disc_mass: ArrayLike = 0.0,
         kink_forces: bool = True,
         load: str | AbstractLoad = "force",
         load_at: float | Sequence[float] | None = None,
@@ -168,6 +180,10 @@ class SpatialTendonRobot(AbstractForceModel):
                 positions.extend(np.atleast_1d(np.asarray(load_at, dtype=float)).tolist())
             positions.extend(sensor_at or ())
             self.length_hint = max(positions, default=1.0)
+        self.discs = _check_discs(discs, self.length_hint)
+        self.disc_friction = _check_disc_friction(disc_friction, len(tendons))
+        _check_scalar("disc_mass", disc_mass, "kg", allow_zero=True)
+        self.disc_mass = jnp.asarray(disc_mass, dtype=float)
         self.kirchhoff = bool(kirchhoff)
         self.kink_forces = bool(kink_forces)
         self.load = _check_load(self, make_load(load, load_at, load_direction))
@@ -201,6 +217,11 @@ class SpatialTendonRobot(AbstractForceModel):
     @property
     def num_tendons(self) -> int:
         return len(self.tendons)
+
+    @property
+    def disc_weight(self) -> Float[Array, "3"]:
+        """One disc's weight, m g (N, world)."""
+        return self.disc_mass * self.gravity
 
     def _check_position(self, name, s):
         s = float(s)
@@ -417,3 +438,33 @@ def _make_sensor(robot, sensor, at, orientation) -> AbstractSensor:
 
 def _pose_value(p, R):
     return jnp.concatenate([p, jaxlie.SO3.from_matrix(R).wxyz])
+
+
+def _check_discs(discs, length) -> tuple[float, ...]:
+    """The discs' arc lengths: a count k gives L/k … L."""
+    if discs is None:
+        return ()
+    if isinstance(discs, (int, np.integer)) and not isinstance(discs, bool):
+        if discs < 1:
+            raise ValueError(f"{_WHERE}: discs must be a positive count or arc lengths (m), got {discs}")
+        return tuple(length * (k + 1) / int(discs) for k in range(int(discs)))
+    try:
+        at = np.asarray(discs, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{_WHERE}: discs must be a count or arc lengths (m), got {discs!r}") from None
+    if at.ndim != 1 or at.size == 0 or not np.all(np.isfinite(at)) or np.any(at <= 0) \
+            or np.any(at > length * (1 + 1e-12)) or np.any(np.diff(at) <= 0):
+        raise ValueError(f"{_WHERE}: discs must be increasing arc lengths in (0, {length}] m, got {discs!r}")
+    return tuple(float(a) for a in at)
+
+
+def _check_disc_friction(mu, n):
+    mu = jnp.asarray(mu, dtype=float)
+    if mu.ndim == 0:
+        mu = jnp.full(n, mu)
+    if mu.shape != (n,):
+        raise ValueError(f"{_WHERE}: disc_friction must be a scalar or one per tendon ({n},), got shape {mu.shape}")
+    arr = concrete(mu)
+    if arr is not None and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{_WHERE}: disc_friction must be finite (the log of the tension kept per disc)")
+    return mu

@@ -169,17 +169,28 @@ def _tendon_direction(rod, i, s, u, v):
     return r, _unit(cross(u, r) + dr + v)
 
 
-def _jump(state, s, rod, tensions, cut: Cut, point_world, moment_world, kink: bool, iterations: int):
+def _jump(state, s, rod, tensions, cut: Cut, point_world, moment_world, kink: bool, iterations: int,
+          after=None):
     """The state just past a cut: the wrench minus the terminating tendons' end forces,
-    the point loads and (with `kink`) the continuing tendons' kink forces."""
+    the point loads and (with `kink`) the continuing tendons' kink forces. `tensions`
+    are the tendons' tensions before the cut; at a disc, `after` those past it: each
+    continuing tendon's drop pulls on the disc like an ending of that much tension,
+    along the tendon, and the rest continues (and kinks)."""
     p, R, n_b, m_b = state
     v, u = rod.strains(n_b, m_b)
     dn = jnp.zeros_like(n_b)
     dm = jnp.zeros_like(m_b)
+    drops = cut.disc and after is not None
     for k in cut.ending:
         r, t = _tendon_direction(rod, k, s, u, v)
         P = -tensions[k] * t
         dn, dm = dn + P, dm + cross(r, P)
+    if drops:
+        for k in cut.continuing:
+            r, t = _tendon_direction(rod, k, s, u, v)
+            P = -(tensions[k] - after[k]) * t
+            dn, dm = dn + P, dm + cross(r, P)
+        tensions = after
     if point_world is not None:
         dn = dn + R.T @ point_world
     if moment_world is not None:
@@ -187,7 +198,7 @@ def _jump(state, s, rod, tensions, cut: Cut, point_world, moment_world, kink: bo
     w1 = jnp.concatenate([n_b - dn, m_b - dm])
     # A Kirchhoff rod's strains jump only with its moment: a point force alone leaves the
     # continuing tendons' directions (and so their kink forces) unchanged.
-    strains_jump = cut.ending or moment_world is not None or not rod.kirchhoff
+    strains_jump = cut.ending or drops or moment_world is not None or not rod.kirchhoff
     if kink and cut.continuing and iterations > 0 and not cut.tip and strains_jump:
         before = [_tendon_direction(rod, i, s, u, v) for i in cut.continuing]
 
@@ -231,6 +242,15 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
     def stop_of(piece):
         return robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
 
+    def tensions_of(piece):
+        """The tendons' tensions along a piece and past its cut: each disc passed keeps
+        e^(−μ) of a tendon's tension (μ = `disc_friction`)."""
+        if not robot.discs:
+            return tensions, tensions
+        mu = robot.disc_friction.astype(dtype)
+        after = piece.discs_passed + (1 if piece.cut.disc else 0)
+        return tensions * jnp.exp(-mu * piece.discs_passed), tensions * jnp.exp(-mu * after)
+
     for group in groups(pieces):
         last = group[-1]
         if len(group) > 1:
@@ -241,16 +261,21 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
             stops = jnp.stack([stop_of(q) for q in group]).astype(dtype)
             points = jnp.stack([zero if q is last or point_at(q.cut) is None else point_at(q.cut)
                                 for q in group])
+            xs = (starts, stops, points)
+            if robot.discs:  # each piece's own tensions (a rod without discs traces what it did before)
+                xs = xs + tuple(jnp.stack(t) for t in zip(*(tensions_of(q) for q in group)))
 
             def body(carry, xs, template=template):
                 state, ok = carry
-                s0, stop, point = xs
-                args = (stop - s0, s0, rod, tensions, loads.distributed, template.active)
+                s0, stop, point, *piece_tensions = xs
+                t_before, t_after = piece_tensions if piece_tensions else (tensions, tensions)
+                args = (stop - s0, s0, rod, t_before, loads.distributed, template.active)
                 state, piece_ok = _integrate_piece(solver.ode_solver, template.steps, state, args)
-                jumped = _jump(state, stop, rod, tensions, template.cut, point, None, kink, solver.kink_iterations)
+                jumped = _jump(state, stop, rod, t_before, template.cut, point, None, kink, solver.kink_iterations,
+                               t_after)
                 return (jumped, ok & piece_ok), state  # the state at the piece's end, before its cut
 
-            (_, ok_group), ends = jax.lax.scan(body, (state, ok), (starts, stops, points))
+            (_, ok_group), ends = jax.lax.scan(body, (state, ok), xs)
             ok = ok & ok_group
             state = jax.tree_util.tree_map(lambda x: x[-1], ends)  # the last piece's end, before its cut
             ps, Rs = ends[0], ends[1]
@@ -259,7 +284,7 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
                     samples[j] = (ps[k], Rs[k])
         else:
             s0 = jnp.asarray(last.start, dtype)
-            args = (stop_of(last) - s0, s0, rod, tensions, loads.distributed, last.active)
+            args = (stop_of(last) - s0, s0, rod, tensions_of(last)[0], loads.distributed, last.active)
             state, piece_ok = _integrate_piece(solver.ode_solver, last.steps, state, args)
             ok = ok & piece_ok
             for j in last.cut.samples:
@@ -270,7 +295,9 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
         if cut.tip:
             point = loads.force if point is None else point + loads.force
             moment = loads.moment
-        state = _jump(state, stop_of(last), rod, tensions, cut, point, moment, kink, solver.kink_iterations)
+        t_before, t_after = tensions_of(last)
+        state = _jump(state, stop_of(last), rod, t_before, cut, point, moment, kink, solver.kink_iterations,
+                      t_after)
     p, R, n_b, m_b = state
     residual = jnp.concatenate([R @ n_b, R @ m_b])
     return residual, p, R, ok, samples
@@ -298,9 +325,12 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
         stop = robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
         ell = stop - s0
         m_b = jnp.zeros(3, dtype)
+        piece_tensions = tensions
+        if robot.discs:
+            piece_tensions = tensions * jnp.exp(-robot.disc_friction.astype(dtype) * piece.discs_passed)
         for i in piece.active:
             r = rod.routings[i](s0)[0]
-            m_b = m_b + tensions[i] * cross(e3, r)
+            m_b = m_b + piece_tensions[i] * cross(e3, r)
         u = rod.K_bt_inv @ m_b
         twist = jnp.concatenate([e3, u])
         p_start = T.translation()

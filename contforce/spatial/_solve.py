@@ -143,8 +143,13 @@ def solve_checked(robot, tensions, force, moment, point_forces, guess, sample_at
         if P.shape != (3,):
             raise ValueError(f"a point force must have shape (3,) (N, world), got shape {P.shape}")
         points.append(P)
-    pieces = layout(tuple(t.end for t in robot.tendons), robot.length_hint,
-                         tuple(s for s, _ in point_forces), sample_at, robot.solver)
+    at = [s for s, _ in point_forces]
+    if robot.discs:  # each disc's weight, a point force at it
+        weight = robot.disc_weight.astype(dtype)
+        points.extend(weight for _ in robot.discs)
+        at.extend(robot.discs)
+    pieces = layout(tuple(t.end for t in robot.tendons), robot.length_hint, tuple(at), sample_at, robot.solver,
+                    robot.discs)
     loads = Loads(force, moment, tuple(points), robot.weight_per_length.astype(dtype))
     guess = jnp.asarray(guess, dtype=dtype)
     if guess.shape != (6,):

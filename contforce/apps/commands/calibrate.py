@@ -28,30 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import (
-    ConfigError, atomic_write, build_model, check_out_dir, check_type, model_entry, parse_robot, parse_toml,
-    read_text, reject_unknown, table)
+    PARAMETER_KEYS, ConfigError, atomic_write, build_model, check_out_dir, check_type, model_entry, parameter,
+    parse_parameter_tables, parse_robot, parse_toml, read_text, reject_unknown, table)
 from .._static_log import read_static_log
-
-#: `kind` of a `[[calibration.parameters]]` table: its keys, `{key: (type, default, meaning)}`
-#: (default None: required).
-PARAMETER_KEYS = {
-    "stiffness_scale": {"sigma": (float, None, "prior σ of log(scale): relative (0.5 ≈ ±50 %)"),
-                        "part": (str, "bending", "bending (EI, Young's modulus) or torsion (GJ, shear modulus)"),
-                        "mean": (float, 1.0, "prior mean of the scale")},
-    "tension_scale": {"sigma": (float, None, "prior σ of log(scale): tension along the tendon = scale × measured"),
-                      "tendon": (int, None, "the tendon (1-based); default one scale for every tendon"),
-                      "mean": (float, 1.0, "prior mean of the scale")},
-    "tendon_angle": {"tendon": (int, None, "the tendon (1-based)"),
-                     "sigma_deg": (float, None, "prior σ of its angular position's error (deg)"),
-                     "mean_deg": (float, 0.0, "prior mean of the error (deg)")},
-    "tendon_offset": {"tendon": (int, None, "the tendon (1-based)"),
-                      "sigma": (float, None, "prior σ of log(scale) of its distance from the backbone"),
-                      "mean": (float, 1.0, "prior mean of the scale")},
-    "sensor_frame": {"rotation_sigma_deg": (float, 180.0, "prior σ of the frame's rotation per axis (deg)"),
-                     "translation_sigma_mm": (float, 1000.0, "prior σ of the frame's translation per axis (mm)")},
-    "field_scale": {"field": (str, None, "a positive array field of the robot (e.g. density)"),
-                    "sigma": (float, None, "prior σ of log(scale)"), "mean": (float, 1.0, "prior mean of the scale")},
-}
 
 CALIBRATION_KEYS = {
     "load_frame": (str, "base", "frame of a known load in the log: base or sensor"),
@@ -96,54 +75,8 @@ def parse_calibration_config(text: str | None, source: str = "config") -> Calibr
     if not isinstance(specs, list) or not specs or not all(isinstance(s, dict) for s in specs):
         raise ConfigError("calibration.parameters must list the parameters to calibrate, e.g. "
                           "[[calibration.parameters]] kind = \"stiffness_scale\" sigma = 0.5")
-    params = []
-    for i, spec in enumerate(specs):
-        where = f"calibration.parameters[{i}]"
-        spec = dict(spec)
-        kind = spec.pop("kind", None)
-        if kind not in PARAMETER_KEYS:
-            raise ConfigError(f"{where}.kind must be one of {', '.join(PARAMETER_KEYS)}, got {kind!r}")
-        reject_unknown(where, spec, set(PARAMETER_KEYS[kind]))
-        values = {"kind": kind}
-        for k, (t, default, _) in PARAMETER_KEYS[kind].items():
-            if k in spec:
-                values[k] = check_type(f"{where}.{k}", spec[k], t)
-            elif default is None and not (kind == "tension_scale" and k == "tendon"):
-                raise ConfigError(f"{where}: {kind} needs {k}")
-            else:
-                values[k] = default
-        if kind == "stiffness_scale" and values["part"] not in ("bending", "torsion"):
-            raise ConfigError(f"{where}.part must be bending or torsion, got {values['part']!r}")
-        params.append(values)
-    model = build_model(robot)
-    for i, values in enumerate(params):
-        try:
-            parameter(values, model).check(model)
-        except (ValueError, TypeError) as error:
-            raise ConfigError(f"calibration.parameters[{i}]: {error}") from None
+    params = parse_parameter_tables("calibration.parameters", specs, build_model(robot))
     return CalibrationConfig(robot, keys, sensor, params)
-
-
-def parameter(values: dict, model):
-    """The `cf.calibration` parameter of a validated parameter table."""
-    from contforce import calibration as cal
-
-    kind = values["kind"]
-    tendon = None if values.get("tendon") is None else values["tendon"] - 1
-    if kind == "stiffness_scale":
-        return cal.StiffnessScale(values["sigma"], part=values["part"], mean=values["mean"])
-    if kind == "tension_scale":
-        return cal.TensionScale(values["sigma"], tendon=tendon, mean=values["mean"])
-    if kind == "tendon_angle":
-        return cal.TendonAngle(tendon, math.radians(values["sigma_deg"]), mean=math.radians(values["mean_deg"]))
-    if kind == "tendon_offset":
-        return cal.TendonOffset(tendon, values["sigma"], mean=values["mean"])
-    if kind == "sensor_frame":
-        return cal.SensorFrame(math.radians(values["rotation_sigma_deg"]), values["translation_sigma_mm"] * 1e-3)
-    field = values["field"]
-    if not hasattr(model, field) or np.ndim(getattr(model, field)) is None:
-        raise ValueError(f"the robot has no array field {field!r}")
-    return cal.Scale(lambda m: getattr(m, field), values["sigma"], mean=values["mean"], name=f"{field}_scale")
 
 
 # --- what is written ---------------------------------------------------------------------------
@@ -171,6 +104,10 @@ def calibrated_robot_table(robot: dict, fit) -> dict:
         field = name[:-len("_scale")] if name.endswith("_scale") else None
         if field and field in robot and not name.startswith(("tension", "bending", "torsion")):
             out[field] = float(robot[field]) * v
+    if "friction_loss" in values:  # one μ for every tendon (the config's friction_loss)
+        out["disc_friction"] = float(values["friction_loss"])
+    if any(n.startswith("gravity_tilt") for n in values):
+        out["gravity"] = [float(x) for x in np.asarray(model.gravity)]
     return out
 
 

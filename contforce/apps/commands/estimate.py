@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import (
-    MATRIX_KEYS, Case, ConfigError, atomic_write, case_keys, check_case_value, check_row, matrix, parse_number,
-    parse_robot, parse_toml, build_model, model_entry, read_csv, read_text, reject_unknown, resolve_case, table)
+    MATRIX_KEYS, Case, ConfigError, atomic_write, case_keys, check_case_value, check_row, check_treatment, matrix,
+    parse_number, parse_robot, parse_toml, parse_uncertainty, build_model, model_entry, read_csv, read_text,
+    reject_unknown, resolve_case, table)
 
 
 class LogError(ValueError):
@@ -161,13 +162,14 @@ class EstimateConfig:
     robot: dict
     case: Case  # the filter and noise keys (scenario unused)
     source: str
+    uncertainty: tuple[dict, ...] = ()  # the [[uncertainty.parameters]] tables
 
 
 def parse_estimate_config(text: str | None, *, source: str = "config", filter: str | None = None) -> EstimateConfig:
     """Parse `[robot]` and `[estimate]` (the filter and noise keys of a sweep case; no
     grids) for `contforce estimate`; `filter` overrides `[estimate] filter`."""
     raw = parse_toml(text, source)
-    reject_unknown("", raw, {"robot", "estimate"})
+    reject_unknown("", raw, {"robot", "estimate", "uncertainty"})
     robot = parse_robot(table("robot", raw.get("robot", {})))
     model = build_model(robot)
     keys = case_keys(robot)
@@ -185,7 +187,9 @@ def parse_estimate_config(text: str | None, *, source: str = "config", filter: s
             "--filter" if key == "filter" and filter is not None else f"estimate.{key}", key, value, keys)
     mats = {k: matrix(f"estimate.{k}", est[k]) if k in est else None for k in MATRIX_KEYS}
     case = resolve_case("estimate", params, mats, {}, robot, model)
-    return EstimateConfig(robot, case, text or "")
+    uncertainty = parse_uncertainty(raw.get("uncertainty"), model, truth=False)
+    check_treatment("estimate", params, uncertainty)
+    return EstimateConfig(robot, case, text or "", uncertainty)
 
 
 def plot_estimates(path: Path, t, F_mean, F_cov, title: str) -> None:
@@ -232,7 +236,8 @@ def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from .. import atomic_write, build_filter, build_model, check_out_dir, sensor_covariance
+    from .. import (atomic_write, build_filter, build_model, check_out_dir, sensor_covariance, treated_filter,
+                    uncertain_models)
 
     config = parse_estimate_config(read_text(args.config), source=args.config or "", filter=args.filter)
     robot = build_model(config.robot)
@@ -251,19 +256,32 @@ def run(args: argparse.Namespace) -> int:
     out = check_out_dir(args.out)
     case = config.case
     Q = sensor_covariance(config.robot, case.params, case.sensor_covariance, robot)
-    filt = build_filter(case.params, Q / case.params["average"], model, case.Sigma_F)
+    models = uncertain_models(model, config.uncertainty)
+    treatment = case.params.get("parameters", "nominal")
+    filt = treated_filter(build_filter(case.params, Q / case.params["average"], models.nominal, case.Sigma_F),
+                          case.params, models)
+    model = models.for_treatment(treatment)
     F_mean, F_cov, ok = estimate_from_log(model, filt, z)
+    # estimated parameters are written after the load (as δ of their coordinates); considered ones never move
+    names = model.load_names if treatment == "estimate" else robot.load_names
+    F_mean, F_cov = F_mean[:, :len(names)], F_cov[:, :len(names), :len(names)]
     out.mkdir(parents=True, exist_ok=True)
-    write_estimates(out / "estimates.csv", t, F_mean, F_cov, ok, robot.load_names)
+    write_estimates(out / "estimates.csv", t, F_mean, F_cov, ok, names)
     atomic_write(out / "config.json", json.dumps(
         {"log": str(args.log), "robot": config.robot, "estimate": case.params,
-         **({"sensor_covariance": case.sensor_covariance} if case.sensor_covariance else {})},
+         **({"sensor_covariance": case.sensor_covariance} if case.sensor_covariance else {}),
+        **({"uncertainty": {"parameters": list(config.uncertainty)}} if config.uncertainty else {})},
         indent=2) + "\n")
-    plot_estimates(out / "estimates.png", t, F_mean, F_cov,
+    d = robot.load_dim
+    plot_estimates(out / "estimates.png", t, F_mean[:, :d], F_cov[:, :d, :d],
                    f"{case.params['filter']} filter on {Path(args.log).name}")
     sd = np.sqrt(F_cov[-1].diagonal()) * 1e3
     print(f"contforce: {len(z)} rows, filter {case.params['filter']!r}, {int((~ok).sum())} failed steps")
     final = ", ".join(f"{name} = {F_mean[-1, i] * 1e3:.2f} ± {sd[i]:.2f} mN" for i, name in enumerate(robot.load_names))
     print(f"  final force estimate: {final} (1σ)")
+    if treatment == "estimate":
+        final = ", ".join(f"{name} = {F_mean[-1, d + i]:.4g} ± {sd[d + i] * 1e-3:.2g}"
+                          for i, name in enumerate(names[d:]))
+        print(f"  the parameters' estimated change from their prior mean: {final}")
     print(f"contforce: wrote {out}/estimates.csv and {out}/estimates.png")
     return 0

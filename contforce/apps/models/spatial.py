@@ -138,6 +138,11 @@ def spatial_entry() -> ModelEntry:
         "density": (float, "the rod's density (kg/m³), for its weight"),
         "gravity": (list, "gravity (m/s², world [x, y, z])"),
         "distributed_force": (list, "a further uniform load (N/m, world)"),
+        "discs": (list, "the spacer discs' arc lengths (m), where tendons lose tension to friction and the discs' "
+                  "weight acts; default none"),
+        "disc_friction": (float, "friction at each disc: a tendon keeps e^(-disc_friction) of its tension past it "
+                          "(0.04 ≈ 4 % lost per disc)"),
+        "disc_mass": (float, "each disc's mass (kg), its weight under gravity"),
         "kink_forces": (bool, "the push of continuing tendons where another ends"),
         "load": (str, "what the filters estimate: force (tip, 3), wrench (tip, 6) or point (at load_at, 3)"),
         "load_at": (float, "arc length of the point force when load = \"point\" (m)"),

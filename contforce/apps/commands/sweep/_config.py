@@ -23,11 +23,13 @@ from ... import (
     build_model,
     case_keys,
     check_case_value,
+    check_treatment,
     check_type,
     matrix,
     model_entry,
     parse_robot,
     parse_toml,
+    parse_uncertainty,
     read_text,
     reject_unknown,
     resolve_case,
@@ -54,6 +56,7 @@ class SweepConfig:
     scenarios: dict
     cases: tuple[Case, ...]
     source: str  # the TOML text it came from
+    uncertainty: tuple[dict, ...] = ()  # the [[uncertainty.parameters]] tables, validated
 
     def resolved(self) -> dict:
         """Plain data (JSON-able): what DIR/config.json holds."""
@@ -61,6 +64,7 @@ class SweepConfig:
             "sweep": self.sweep,
             "robot": self.robot,
             "scenarios": self.scenarios,
+            **({"uncertainty": {"parameters": list(self.uncertainty)}} if self.uncertainty else {}),
             "cases": [
                 {"name": c.name, **c.params,
                  **({"sensor_covariance": c.sensor_covariance} if c.sensor_covariance else {}),
@@ -79,7 +83,7 @@ def parse_config(text: str, *, source: str = "config", trials: int | None = None
     """Parse and validate a sweep config (TOML text); `trials`/`seed` override
     `[sweep]`. Raises `ConfigError` naming the first bad key or value."""
     raw = parse_toml(text, source)
-    reject_unknown("", raw, {"sweep", "robot", "scenarios", "defaults", "case"})
+    reject_unknown("", raw, {"sweep", "robot", "scenarios", "defaults", "case", "uncertainty"})
 
     sweep_raw = table("sweep", raw.get("sweep", {}))
     reject_unknown("sweep", sweep_raw, SWEEP_KEYS)
@@ -98,6 +102,7 @@ def parse_config(text: str, *, source: str = "config", trials: int | None = None
     robot = parse_robot(table("robot", raw.get("robot", {})))
     model = build_model(robot)
     keys = case_keys(robot)
+    uncertainty = parse_uncertainty(raw.get("uncertainty"), model, truth=True)
     presets = model_entry(robot.get("model", "planar")).scenarios
 
     scen_raw = table("scenarios", raw.get("scenarios", {}))
@@ -146,11 +151,12 @@ def parse_config(text: str, *, source: str = "config", trials: int | None = None
             grid = [f"{key}={v}" for (key, _, is_grid), v in zip(axes, combo) if is_grid]
             full = f"{name}[{','.join(grid)}]" if grid else name
             cases.append(resolve_case(full, params, mats, scenarios, robot, model))
+            check_treatment(f"case {full!r}", params, uncertainty)
     names = [c.name for c in cases]
     dup = next((n for n in names if names.count(n) > 1), None)
     if dup is not None:
         raise ConfigError(f"two configurations are named {dup!r}; names must be unique")
-    return SweepConfig(sweep, robot, scenarios, tuple(cases), text)
+    return SweepConfig(sweep, robot, scenarios, tuple(cases), text, uncertainty)
 
 
 def load_config(path: str | None, *, trials=None, seed=None) -> SweepConfig:

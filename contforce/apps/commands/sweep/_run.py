@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ... import ConfigError, atomic_write, build_filter, sensor_covariance
+from ... import ConfigError, atomic_write, build_filter, sensor_covariance, treated_filter, uncertain_models
 from ._config import SweepConfig, build_robot, case_scenario
 from ._progress import Heartbeat, ProgressLines
 from ._store import STORE, SweepStore
@@ -70,7 +70,11 @@ def _compiled_measurements():
 class Prepared:
     """What the work needs for each configuration, built (and validated) up front.
     `bounds=False` skips each configuration's Cramér–Rao bound (`crlb` is then None):
-    only the process that writes the summary needs it."""
+    only the process that writes the summary needs it. With `[uncertainty]` the truth
+    is simulated at the parameters' truth, each case's filter runs on the model its
+    `parameters` key names, and the bound is the one with the parameters unknown under
+    their prior, at their truth, over the whole scenario (`cf.calibration.force_crlb`
+    of its trajectory)."""
 
     def __init__(self, config: SweepConfig, *, bounds: bool = True):
         import jax.numpy as jnp
@@ -81,12 +85,13 @@ class Prepared:
 
         self.config = config
         self.robot = build_robot(config)
+        models = uncertain_models(self.robot, config.uncertainty)
         self.items = []
         for case in config.cases:
             scenario = case_scenario(config, case, self.robot)
             Q = sensor_covariance(config.robot, case.params, case.sensor_covariance, self.robot)
             average = case.params["average"]
-            z_true, ok = measure(self.robot, scenario)
+            z_true, ok = measure(models.truth, scenario)
             ok = np.asarray(ok)
             if not ok.all():
                 raise ConfigError(f"case {case.name!r}: the model does not solve the scenario at step "
@@ -95,13 +100,33 @@ class Prepared:
             changes = np.nonzero(np.any(F[1:] != F[:-1], axis=1))[0]
             static_from = int(changes[-1] + 1) if changes.size else 0
             crlb = None
-            if bounds:
+            if bounds and models.uncertain is None:
                 bound = scenario_force_crlb(self.robot, scenario, jnp.asarray(Q / average), static_from)
                 crlb = float(np.sqrt(np.trace(np.asarray(bound))))
+            elif bounds:
+                crlb = _uncertain_bound(models, scenario, Q / average)
+            treatment = case.params.get("parameters", "nominal")
+            filt = build_filter(case.params, Q / average, models.nominal, case.Sigma_F)
             self.items.append(dict(
                 case=case, scenario=scenario, z_true=z_true, Q=Q, average=average,
-                filter=build_filter(case.params, Q / average, self.robot, case.Sigma_F), crlb=crlb,
+                filter=treated_filter(filt, case.params, models), model=models.for_treatment(treatment), crlb=crlb,
             ))
+
+
+def _uncertain_bound(models, scenario, Q) -> float:
+    """The RMS bound (N) on the final load with the parameters unknown under their
+    prior, at their truth: every run of a constant load an unknown, the parameters
+    shared by the whole scenario."""
+    from contforce import calibration as cal
+    from contforce.core import RESULTS
+
+    model = models.uncertain
+    bound = cal.force_crlb(model.setup, model.parameters, np.asarray(scenario.tau), np.asarray(scenario.F), Q,
+                           u=models.truth_u)
+    if not bool(bound.result == RESULTS.successful):
+        raise ConfigError(f"scenario {scenario.name!r}: the bound with uncertain parameters failed")
+    return float(np.sqrt(np.trace(np.asarray(bound.unknown))))
+
 
 
 def run_sweep(config: SweepConfig, out: str | Path, *, progress: bool | None = None,
@@ -293,9 +318,10 @@ def _run_chunks(config, prepared, store, todo, devices, progress, writer: bool, 
                           file=sys.stderr, flush=True)
                 began = time.perf_counter()
                 idx = jax.device_put(np.arange(start, start + per_call), sharding)
-                res = run_trials(item["filter"], prepared.robot, item["z_true"], jnp.asarray(item["Q"]),
+                res = run_trials(item["filter"], item["model"], item["z_true"], jnp.asarray(item["Q"]),
                                  jnp.asarray(float(item["average"])), seed, idx)
-                res = _gather((res.F_mean, res.F_cov, res.ok), processes)
+                d = prepared.robot.load_dim  # an UncertainModel's load holds its parameters after F
+                res = _gather((res.F_mean[..., :d], res.F_cov[..., :d, :d], res.ok), processes)
                 if first:
                     compiled.add(key)
                     if show:
