@@ -10,8 +10,6 @@ from ._model import SetupModel as SetupModel
 from ._simulate import simulate_static as simulate_static
 from ._parameters import (
     AbstractParameter as AbstractParameter,
-    FrictionLoss as FrictionLoss,
-    GravityDirection as GravityDirection,
     Offset as Offset,
     Scale as Scale,
     SensorFrame as SensorFrame,
@@ -22,6 +20,7 @@ from ._parameters import (
     TensionScale as TensionScale,
     setup_at as setup_at,
 )
+from ._rig import FrictionLoss as FrictionLoss, GravityDirection as GravityDirection
 from ._bounds import (
     ParameterBound as ParameterBound,
     ParameterLinearization as ParameterLinearization,

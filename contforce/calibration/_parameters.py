@@ -404,47 +404,6 @@ class SensorFrame(AbstractParameter):
         return np.asarray(rot + list(np.asarray(t) - t0))
 
 
-class FrictionLoss(AbstractParameter):
-    """The tension a tendon loses to friction at each disc it passes (the robot's
-    `disc_friction` μ: e^(−μ) kept per disc; 0.04 ≈ 4 %), for every tendon
-    (`tendon=None`, one coordinate) or tendon `tendon` (0-based) alone:
-    μ ~ N(`mean`, `sigma`²). For a robot with discs (`discs=`)."""
-
-    sigma: float = eqx.field(static=True)
-    mean: float = eqx.field(static=True)
-    tendon: int | None = eqx.field(static=True)
-
-    def __init__(self, sigma: float, *, tendon: int | None = None, mean: float = 0.0):
-        _positive_sigma("FrictionLoss", sigma)
-        if not math.isfinite(mean):
-            raise ValueError(f"FrictionLoss: mean must be finite, got {mean!r}")
-        self.sigma, self.mean = float(sigma), float(mean)
-        self.tendon = None if tendon is None else int(tendon)
-
-    def dim(self, model):
-        return 1
-
-    def names(self, model):
-        return ("friction_loss",) if self.tendon is None else (f"friction_loss_{self.tendon + 1}",)
-
-    def prior_mean(self, setup):
-        return jnp.full(1, self.mean)
-
-    def prior_sigma(self, model):
-        return jnp.full(1, self.sigma)
-
-    def check(self, model):
-        if not getattr(model, "discs", ()):
-            raise ValueError(f"FrictionLoss: the {type(model).__name__} has no discs (give discs=...)")
-        if self.tendon is not None and not 0 <= self.tendon < model.num_actuators:
-            raise ValueError(f"FrictionLoss: tendon must be in 0..{model.num_actuators - 1}, got {self.tendon}")
-
-    def apply(self, setup, u):
-        mu = setup.model.disc_friction
-        mu = jnp.full_like(mu, u[0]) if self.tendon is None else mu.at[self.tendon].set(u[0])
-        return eqx.tree_at(lambda st: st.model.disc_friction, setup, mu)
-
-
 def setup_at(setup: Setup, parameters: Sequence[AbstractParameter], u) -> Setup:
     """`setup` with the parameters' coordinates set to `u` (p,)."""
     k = 0
@@ -453,50 +412,3 @@ def setup_at(setup: Setup, parameters: Sequence[AbstractParameter], u) -> Setup:
         setup = p.apply(setup, u[k:k + m])
         k += m
     return setup
-
-
-class GravityDirection(AbstractParameter):
-    r"""The direction of gravity (the robot's `gravity` field, base frame) turned by a
-    small rotation: $g = \mathrm{Exp}(\omega)\,g_0$, ω ~ N(0, `sigma`²) per axis (rad).
-    Only the two axes across $g_0$ move it; the third (about $g_0$) is left out, so
-    the parameter has two coordinates, the rotation about the base's two axes most
-    across $g_0$. For a rod whose weight acts on it (`density` > 0)."""
-
-    sigma: float = eqx.field(static=True)
-
-    def __init__(self, sigma: float):
-        _positive_sigma("GravityDirection", sigma)
-        self.sigma = float(sigma)
-
-    def dim(self, model):
-        return 2
-
-    def names(self, model):
-        return ("gravity_tilt_1", "gravity_tilt_2")
-
-    def prior_mean(self, setup):
-        return jnp.zeros(2)
-
-    def prior_sigma(self, model):
-        return jnp.full(2, self.sigma)
-
-    def check(self, model):
-        g = getattr(model, "gravity", None)
-        if g is None or not np.all(np.isfinite(np.asarray(g))) or np.linalg.norm(np.asarray(g)) == 0:
-            raise ValueError(f"GravityDirection: the {type(model).__name__} has no gravity (give gravity=...)")
-
-    def apply(self, setup, u):
-        g0 = setup.model.gravity
-        axes = _across(g0)
-        omega = axes[0] * u[0] + axes[1] * u[1]
-        R = jaxlie.SO3.exp(omega).as_matrix()
-        return eqx.tree_at(lambda st: st.model.gravity, setup, R @ g0)
-
-
-def _across(g):
-    """Two unit axes orthogonal to g (and to each other)."""
-    g = g / jnp.linalg.norm(g)
-    e = jnp.eye(3)[jnp.argmin(jnp.abs(g))]
-    a = jnp.cross(g, e)
-    a = a / jnp.linalg.norm(a)
-    return a, jnp.cross(g, a)
