@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
@@ -9,7 +10,26 @@ from ..core import AbstractForceModel, Linearization, Prediction
 from ._parameters import Setup
 
 
-class SetupModel(AbstractForceModel):
+class AbstractSetupModel(AbstractForceModel):
+    """A force-sensing model built on a `Setup`: its actuators and output space are
+    the setup's model's (the output in the sensor's frame)."""
+
+    setup: eqx.AbstractVar[Setup]
+
+    @property
+    def num_actuators(self) -> int:
+        return self.setup.model.num_actuators
+
+    @property
+    def actuator_names(self) -> tuple[str, ...]:
+        return self.setup.model.actuator_names
+
+    @property
+    def output_space(self):
+        return self.setup.model.output_space
+
+
+class SetupModel(AbstractSetupModel):
     r"""A `Setup` as a force-sensing model (`cf.AbstractForceModel`): the actuation is
     the *measured* one (the tendons carry the tension scale times it), the output is
     in the *sensor's* frame, the load in the base frame. Every filter, bound and
@@ -20,24 +40,12 @@ class SetupModel(AbstractForceModel):
     setup: Setup
 
     @property
-    def num_actuators(self) -> int:
-        return self.setup.model.num_actuators
-
-    @property
     def load_dim(self) -> int:
         return self.setup.model.load_dim
 
     @property
     def load_names(self) -> tuple[str, ...]:
         return self.setup.model.load_names
-
-    @property
-    def actuator_names(self) -> tuple[str, ...]:
-        return self.setup.model.actuator_names
-
-    @property
-    def output_space(self):
-        return self.setup.model.output_space
 
     def predict(self, actuation, load):
         s = self.setup

@@ -29,11 +29,11 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ..core import AbstractForceModel, Linearization, Prediction
 from ._bounds import _linearize
-from ._model import SetupModel
+from ._model import AbstractSetupModel, SetupModel
 from ._parameters import AbstractParameter, Setup, setup_at
 
 
-class UncertainModel(AbstractForceModel):
+class UncertainModel(AbstractSetupModel):
     r"""A `Setup` with uncertain parameters as a force-sensing model whose load is
     $[F\ (d);\ \delta u\ (p)]$ (see the module docstring): the parameters'
     coordinates are $u_0 + \delta u$.
@@ -95,24 +95,12 @@ class UncertainModel(AbstractForceModel):
         return tuple(name for p in self.parameters for name in p.names(model))
 
     @property
-    def num_actuators(self) -> int:
-        return self.setup.model.num_actuators
-
-    @property
     def load_dim(self) -> int:
         return self.force_dim + self.parameter_dim
 
     @property
     def load_names(self) -> tuple[str, ...]:
         return self.setup.model.load_names + tuple(f"d_{n}" for n in self.parameter_names)
-
-    @property
-    def actuator_names(self) -> tuple[str, ...]:
-        return self.setup.model.actuator_names
-
-    @property
-    def output_space(self):
-        return self.setup.model.output_space
 
     def nominal(self) -> SetupModel:
         """The setup at the parameters' mean, as a force-sensing model (load F only)."""
