@@ -1,6 +1,8 @@
 """Shared by the tests: the paper's robot and its sensor, one central-difference
 oracle, one tree comparison, the exact Kalman filter."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 import contforce as cf
@@ -116,3 +118,20 @@ def planar_truth(robot):
 
     return cal.Setup(eqx.tree_at(lambda r: r.bending_stiffness, robot, robot.bending_stiffness * 1.2),
                      tension_scale=np.full(2, 0.8), frame_rotation=rot2(0.3), frame_translation=[0.01, -0.02])
+
+
+class BentModel(cf.AbstractForceModel):
+    """A small nonlinear model, p = tanh(Aτ + BF) + 0.3 (Aτ + BF)², cheap to compile:
+    the window filters' linearisation schemes differ on it, and iterations and line
+    searches do something."""
+
+    A: jax.Array
+    B: jax.Array
+
+    num_actuators = property(lambda self: 2)
+    load_dim = property(lambda self: 2)
+    output_space = property(lambda self: cf.Euclidean(("p1", "p2", "p3")))
+
+    def predict(self, tau, F):
+        u = self.A @ tau + self.B @ F
+        return cf.Prediction(jnp.tanh(u) + 0.3 * u**2, cf.RESULTS.successful)

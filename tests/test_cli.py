@@ -54,3 +54,50 @@ def test_the_compilation_cache_directory(monkeypatch, tmp_path):
     before = jax.config.jax_compilation_cache_dir
     use_compilation_cache()
     assert jax.config.jax_compilation_cache_dir == before and before
+
+
+def test_a_kept_program_gives_the_same_numbers_without_tracing(monkeypatch, tmp_path):
+    """`cached_call` (what `contforce model` runs through): the first call exports the
+    traced program beside the compilation cache, a later one deserialises and calls it
+    without tracing the function; another structure gets its own program, a leaf known
+    only by its address or a turned-off cache calls the function directly."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    import contforce as cf
+    from contforce.apps import _exported
+    from contforce.apps._exported import cached_call
+
+    kept = _exported.directory
+    monkeypatch.setattr(_exported, "directory", lambda: kept() and tmp_path / "exported")
+    monkeypatch.delenv("CONTFORCE_COMPILATION_CACHE", raising=False)
+    traced = []
+
+    def fn(model, F):
+        traced.append(1)
+        return model.p0 + model.C @ F, jnp.sum(F)
+
+    r = np.random.default_rng(0)
+    model = cf.LinearForceModel(jnp.asarray(r.normal(size=3)), jnp.asarray(r.normal(size=(3, 2))),
+                                jnp.asarray(r.normal(size=(3, 2))))
+    F = jnp.asarray([0.3, -0.2])
+    first = cached_call("t", fn, model, F)
+    assert len(traced) == 1 and len(list((tmp_path / "exported").iterdir())) == 1
+    again = cached_call("t", fn, model, F * 2)
+    assert len(traced) == 1  # loaded, not traced
+    np.testing.assert_allclose(again[0], model.p0 + model.C @ (F * 2), rtol=1e-15)
+    np.testing.assert_allclose(first[1], 0.1, rtol=1e-15)
+    cached_call("t", fn, model, jnp.zeros(3)[:2].reshape(1, 2)[0])  # same shapes: same program
+    assert len(traced) == 1
+    wide = cf.LinearForceModel(model.p0, model.J, jnp.zeros((3, 3)))
+    cached_call("t", fn, wide, jnp.ones(3))
+    assert len(traced) == 2 and len(list((tmp_path / "exported").iterdir())) == 2
+
+    class Unnamed:  # a static leaf known only by its address: no key, a direct call
+        pass
+
+    cached_call("t", lambda m, F, _: fn(m, F), model, F, Unnamed())
+    assert len(traced) == 3 and len(list((tmp_path / "exported").iterdir())) == 2
+    monkeypatch.setenv("CONTFORCE_COMPILATION_CACHE", "0")
+    cached_call("t", fn, model, F)
+    assert len(traced) == 4

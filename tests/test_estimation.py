@@ -145,6 +145,7 @@ def _short_scenario():
     )
 
 
+@pytest.mark.xdist_group("short-monte-carlo")
 def test_monte_carlo_is_reproducible_across_batch_sizes():
     filt = cf.PaperEKF(Q, SIGMA_F)
     runs = [
@@ -322,10 +323,12 @@ def test_static_load_map_rejects_bad_input():
         cf.compare_models([m, _linear(2)], np.zeros((3, 5)), Q, prior=[1.0, -1.0])
 
 
+@pytest.mark.xdist_group("short-monte-carlo")
 def test_repeated_calls_reuse_one_compiled_program():
     """Compile once: a second call with the same structure (other values, another trial
     count up to the compiled width, another static_from) lowers no program at all."""
     filt = cf.PaperEKF(Q, SIGMA_F)
+    # the default width (8) is the batch-size test's program (same group: compiled once)
     first = cf.monte_carlo(ROBOT, _short_scenario(), filt, Q, num_trials=4, seed=1)
     with CountLowerings() as c:
         again = cf.monte_carlo(ROBOT, _short_scenario(), cf.PaperEKF(Q * 2, SIGMA_F), Q, num_trials=8, seed=1)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import contforce as cf
-from helpers import DEVICE_BATCH, PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, exact_kalman
+from helpers import DEVICE_BATCH, BentModel, PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, exact_kalman
 
 W_TAU = np.eye(2) * (0.5e-3) ** 2
 W_F = np.eye(2) * (2e-3) ** 2
@@ -116,22 +116,6 @@ def test_adaptive_window_is_batch_least_squares_and_cuts_at_a_jump(relinearize):
         np.testing.assert_allclose(np.asarray(steps.F_cov[t]), cov, rtol=1e-8)
 
 
-class _BentModel(cf.AbstractForceModel):
-    """A small nonlinear model, p = tanh(Aτ + BF) + 0.3 (Aτ + BF)², cheap to compile:
-    the window filters' linearisation schemes differ on it."""
-
-    A: jax.Array
-    B: jax.Array
-
-    num_actuators = property(lambda self: 2)
-    load_dim = property(lambda self: 2)
-    output_space = property(lambda self: cf.Euclidean(("p1", "p2", "p3")))
-
-    def predict(self, tau, F):
-        u = self.A @ tau + self.B @ F
-        return cf.Prediction(jnp.tanh(u) + 0.3 * u**2, cf.RESULTS.successful)
-
-
 @pytest.mark.parametrize("filter_class", [cf.SlidingWindowMAP, cf.AdaptiveWindowMAP])
 def test_stored_linearisations_all_refreshed_are_the_exact_method_and_stay_close_to_it(filter_class):
     """`relinearize=K-1` re-linearises every stored step each iteration: the exact
@@ -141,7 +125,7 @@ def test_stored_linearisations_all_refreshed_are_the_exact_method_and_stay_close
     since, here 0.02σ of the posterior at most (a first-order model evaluated without
     its slope term, r̄_t alone, is 1-3σ off)."""
     rng = np.random.default_rng(1)
-    model = _BentModel(jnp.asarray(rng.normal(0, 20, (3, 2))), jnp.asarray(rng.normal(0, 8, (3, 2))))
+    model = BentModel(jnp.asarray(rng.normal(0, 20, (3, 2))), jnp.asarray(rng.normal(0, 8, (3, 2))))
     Qm = np.diag([1e-4, 1e-4, 1e-4, 1e-6, 1e-6])
     T, K = 40, 8
     taus = TAU + np.cumsum(rng.normal(0, 2e-3, (T, 2)), axis=0)
@@ -241,17 +225,27 @@ def test_force_crlb_matches_numpy_and_is_differentiable():
     B = cf.force_crlb(ROBOT, TAU, F, Q)
     np.testing.assert_allclose(np.asarray(B), _numpy_crlb(TAU, F, Q), rtol=1e-5)
     np.testing.assert_allclose(np.asarray(cf.force_crlb(ROBOT, TAU, F, Q, 10)), np.asarray(B) / 10, rtol=1e-12)
-    # gradients with respect to the sensor noise and to τ, against finite differences
-    def worst(q_diag, tau):
-        return jnp.linalg.eigvalsh(cf.force_crlb(ROBOT, tau, F, jnp.diag(q_diag)))[-1]
-
+    # the gradient with respect to the sensor noise, against finite differences
     q = jnp.diag(jnp.asarray(Q))
-    gq, gt = jax.grad(worst, argnums=(0, 1))(q, jnp.asarray(TAU))
+    gq = jax.grad(_worst_bound)(q, jnp.asarray(TAU))
     for i in range(5):
         e = np.zeros(5)
         e[i] = q[i] * 1e-5
-        fd = (worst(q + e, TAU) - worst(q - e, TAU)) / (2 * e[i])
+        fd = (_worst_bound(q + e, TAU) - _worst_bound(q - e, TAU)) / (2 * e[i])
         np.testing.assert_allclose(float(gq[i]), float(fd), rtol=1e-4)
+
+
+def _worst_bound(q_diag, tau, F=np.array([0.02, -0.01])):
+    return jnp.linalg.eigvalsh(cf.force_crlb(ROBOT, tau, F, jnp.diag(q_diag)))[-1]
+
+
+@pytest.mark.slow
+def test_force_crlb_gradient_in_the_actuation():
+    """The bound's gradient in τ (a second derivative through the rod: J and C
+    differentiated), against central differences."""
+    q = jnp.diag(jnp.asarray(Q))
+    gt = jax.grad(_worst_bound, argnums=1)(q, jnp.asarray(TAU))
+    worst = _worst_bound
     e = np.array([1e-6, 0.0])
     fd = (worst(q, TAU + e) - worst(q, TAU - e)) / 2e-6
     np.testing.assert_allclose(float(gt[0]), float(fd), rtol=1e-4)
@@ -327,8 +321,9 @@ def test_every_filter_runs_on_the_paper_cases(name):
 def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
     """On the nonlinear robot, after a force jump the prior does not expect: the
     iterated EKF's step lands on the minimiser of the step's MAP cost, found
-    independently by SciPy's Nelder-Mead from the prior; the EKF (one iteration) does not."""
-    from scipy.optimize import minimize
+    independently by SciPy's least squares (finite-difference Jacobian) on the whitened
+    residuals from the prior; the EKF (one iteration) does not."""
+    from scipy.optimize import least_squares
 
     from contforce.estimation import GaussianState
 
@@ -340,18 +335,20 @@ def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
     new, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=4).step(ROBOT, state, z)
     damped, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=4, line_search=True).step(ROBOT, state, z)
     ekf, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=1).step(ROBOT, state, z)
-    Qi = np.linalg.inv(Q)
-    Pi = np.linalg.inv(np.asarray(P) + np.diag([*np.diag(W_TAU), *np.diag(W_F)]))
+    Lq = np.linalg.cholesky(np.linalg.inv(Q)).T  # r @ Qi @ r = |Lq r|^2
+    Lp = np.linalg.cholesky(np.linalg.inv(np.asarray(P) + np.diag([*np.diag(W_TAU), *np.diag(W_F)]))).T
     tip = jax.jit(lambda t, f: cf.tip_pose(ROBOT, t, f))
 
-    def cost(v):
+    def residuals(v):
         r = np.asarray(z) - np.concatenate([np.asarray(tip(jnp.asarray(v[:2]), jnp.asarray(v[2:]))), v[:2]])
-        d = v - np.asarray(x)
-        return float(r @ Qi @ r + d @ Pi @ d)
+        return np.concatenate([Lq @ r, Lp @ (v - np.asarray(x))])
+
+    def cost(v):
+        return float(np.sum(residuals(v) ** 2))
 
     scale = np.array([1e-3, 1e-3, 1e-2, 1e-2])
-    ref = minimize(lambda u: cost(u * scale), np.asarray(x) / scale, method="Nelder-Mead",
-                   options=dict(xatol=1e-10, fatol=1e-14, maxiter=20000)).x * scale
+    ref = least_squares(lambda u: residuals(u * scale), np.asarray(x) / scale, method="lm", diff_step=1e-7,
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15).x * scale
     for it in (new, damped):
         assert np.all(np.abs(np.asarray(it.x) - ref) <= [1e-9, 1e-9, 1e-7, 1e-7]), (np.asarray(it.x), ref)
     assert cost(np.asarray(new.x)) < cost(np.asarray(ekf.x))

@@ -117,10 +117,11 @@ def test_fixed_step_adjoint_against_closed_form_in_both_modes():
         )
 
 
-@pytest.mark.parametrize("adjoint", ["direct", "forward"])
+@pytest.mark.parametrize("adjoint", [pytest.param("direct", marks=pytest.mark.slow), "forward"])
 def test_every_adjoint_gives_the_same_jacobians(adjoint):
-    """J and C under the default FixedStepAdjoint equal those under diffrax's own
-    DirectAdjoint and ForwardMode (independent loop implementations)."""
+    """J and C under the default FixedStepAdjoint (one `lax.scan` of the solver's step)
+    equal those of `diffrax.diffeqsolve`'s own loops, under ForwardMode and (in the
+    slow tier: the same check through another loop) DirectAdjoint."""
     import diffrax as dfx
 
     other = {"direct": dfx.DirectAdjoint(), "forward": dfx.ForwardMode()}[adjoint]

@@ -7,10 +7,14 @@ import numpy as np
 import pytest
 
 import contforce as cf
-from helpers import PAPER_Q as Q, PAPER_ROBOT as ROBOT, tree_allclose
+from helpers import PAPER_Q as Q, BentModel, tree_allclose
 
 W_TAU, W_F = np.eye(2) * (0.5e-3) ** 2, np.eye(2) * (2e-3) ** 2
 SCENARIO = cf.paper_test1(num_steps=16, jump_step=4)
+# The strategies are the model's business only through the model interface: a small
+# nonlinear model (cheap to compile) shows each keyword is its strategy.
+_r = np.random.default_rng(1)
+ROBOT = BentModel(jnp.asarray(_r.normal(0, 20, (3, 2))), jnp.asarray(_r.normal(0, 8, (3, 2))))
 
 
 def _run(filt):

@@ -30,10 +30,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 _RENAMED = {"--tau": "--tau-mNm", "--force": "--force-mN", "--moment": "--moment-mNm"}
 
 
-def run(args: argparse.Namespace) -> int:
+def _outcomes():
+    from ...core import RESULTS
+
+    return tuple(getattr(RESULTS, name) for name in (
+        "successful", "newton_max_steps_reached", "newton_failed", "nonfinite", "integration_failed"))
+
+
+def _solve(robot, tau, F, moment):
+    """The command's one program, as arrays (a traced program `cached_call` can keep):
+    the pose, J, C, the outcome's index in `_outcomes()`, the Newton steps and u(0)."""
     import jax.numpy as jnp
 
+    p, J, C, sol = robot.tip_pose_and_jacobians(tau, F, moment=moment)
+    outcome = jnp.argmax(jnp.stack([sol.result == member for member in _outcomes()]))
+    return p, J, C, outcome, sol.num_steps, sol.u0
+
+
+def run(args: argparse.Namespace) -> int:
     import contforce as cf
+
+    from .._exported import cached_call
 
     for old, new in _RENAMED.items():
         if getattr(args, old.lstrip("-")) is not None:
@@ -45,15 +62,16 @@ def run(args: argparse.Namespace) -> int:
     if len(args.tau_mNm) != robot.num_tendons:
         print(f"contforce: --tau-mNm needs {robot.num_tendons} values (mN m)", file=sys.stderr)
         return 2
-    tau = jnp.asarray(args.tau_mNm) * 1e-3
-    F = jnp.asarray(args.force_mN) * 1e-3
+    tau = np.asarray(args.tau_mNm) * 1e-3  # NumPy: no eager JAX operation to compile
+    F = np.asarray(args.force_mN) * 1e-3
     print("contforce: solving the rod with its J and C (compiling on a first run; later runs load the "
           "compiled program from the cache) ...", file=sys.stderr, flush=True)
     began = time.perf_counter()
-    p, J, C, sol = robot.tip_pose_and_jacobians(tau, F, moment=args.moment_mNm * 1e-3)
+    p, J, C, outcome, num_steps, u0 = cached_call("model", _solve, robot, tau, F, np.asarray(args.moment_mNm * 1e-3))
     print(f"contforce: ... solved in {time.perf_counter() - began:.1f} s", file=sys.stderr, flush=True)
-    if not bool(sol.converged):
-        print(f"contforce: {cf.RESULTS[sol.result]}", file=sys.stderr)
+    result = _outcomes()[int(outcome)]
+    if result != cf.RESULTS.successful:
+        print(f"contforce: {cf.RESULTS[result]}", file=sys.stderr)
         return 1
     p, J, C = (np.asarray(a) for a in (p, J, C))
     np.set_printoptions(precision=6, suppress=False, linewidth=100)
@@ -62,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
           f"tendons end at {np.asarray(robot.tendon_terminations) * 1e3} mm")
     print(f"  tau = {np.asarray(args.tau_mNm)} mN m, F = {np.asarray(args.force_mN)} mN, "
           f"M = {args.moment_mNm} mN m")
-    print(f"  Newton iterations: {int(sol.num_steps)}, u(0) = {float(sol.u0):.9f} 1/m")
+    print(f"  Newton iterations: {int(num_steps)}, u(0) = {float(u0):.9f} 1/m")
     print()
     print(f"tip pose p = [x, y, theta] = [{p[0] * 1e3:.6f} mm, {p[1] * 1e3:.6f} mm, "
           f"{p[2]:.6f} rad ({np.degrees(p[2]):.4f} deg)]")
