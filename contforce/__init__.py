@@ -91,6 +91,7 @@ from .estimation import (
     ExactLinearization as ExactLinearization,
     FullStep as FullStep,
     JumpTest as JumpTest,
+    chi2_threshold as chi2_threshold,
     StoredLinearization as StoredLinearization,
     FilterStep as FilterStep,
     GaussianState as GaussianState,

@@ -60,10 +60,12 @@ jax.config.update("jax_compilation_cache_max_size", int(os.environ["JAX_COMPILAT
 jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 jax.config.update("jax_num_cpu_devices", NUM_DEVICES)
-# Implicit rank promotion (broadcasting arrays of different ranks) is an error, as in
-# diffrax's tests: every broadcast in contforce is explicit. (Strict dtype promotion
-# is not enforced: jaxlie's SO(3) algebra mixes integer and float arrays.)
+# Implicit rank promotion (broadcasting arrays of different ranks) and implicit dtype
+# promotion are errors, as in diffrax's tests: every broadcast and every mix of dtypes
+# in contforce is explicit (Python scalars stay weakly typed). jaxlie's SO(3) maths,
+# which mixes integer and float arrays, runs inside `cf.core.standard_promotion()`.
 jax.config.update("jax_numpy_rank_promotion", "raise")
+jax.config.update("jax_numpy_dtype_promotion", "strict")
 
 sys.path.insert(0, os.path.dirname(__file__))
 

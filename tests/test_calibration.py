@@ -149,7 +149,8 @@ def test_kabsch_recovers_a_rotation_and_translation():
     R = np.asarray(jax.numpy.asarray(cf.SO3().retract(jnp.array([1.0, 0, 0, 0]), jnp.array([0.3, -0.5, 1.0]))))
     import jaxlie
 
-    R = np.asarray(jaxlie.SO3(jnp.asarray(R)).as_matrix())
+    with cf.core.standard_promotion():
+        R = np.asarray(jaxlie.SO3(jnp.asarray(R)).as_matrix())
     t = np.array([0.1, -0.2, 0.3])
     src = rng.normal(size=(10, 3))
     R_fit, t_fit = cal.kabsch(src, src @ R.T + t)

@@ -401,3 +401,43 @@ def test_a_filter_step_traces_its_model_once_whatever_its_iterations(make, expec
     _TRACED.clear()
     jax.eval_shape(lambda s, z: filt.step(model, s, z), state, z)
     assert _TRACED == expected
+
+
+def test_the_chi2_thresholds_follow_the_loads_dimension():
+    """Every χ² test's default threshold is the χ²_d value exceeded with probability
+    e⁻⁸ for the load's d (SciPy's quantile; 16 for d = 2, the former default), so a
+    3-D load is tested at 18.6: the jump test and the change-point test with their
+    defaults equal those given `cf.chi2_threshold(3)` and differ from those at 16."""
+    from scipy.stats import chi2
+
+    for d in range(1, 7):
+        assert cf.chi2_threshold(d) == pytest.approx(chi2.isf(np.exp(-8.0), d), rel=1e-10)
+    assert cf.chi2_threshold(2) == 16.0
+    r = np.random.default_rng(4)
+    k, n, d, T = 4, 2, 3, 16
+    model = cf.LinearForceModel(jnp.asarray(r.normal(size=k)), jnp.asarray(r.normal(size=(k, n))),
+                                jnp.asarray(r.normal(size=(k, d))))
+    Qm = np.eye(k + n) * 1e-2
+    taus = r.normal(size=(T, n)) * 0.1
+    noise = r.multivariate_normal(np.zeros(k + n), Qm, T)
+
+    def measurements(jump):
+        F = np.where(np.arange(T)[:, None] >= 6, jump * np.array([1.0, -0.5, 0.3]), 0.0)
+        p = np.asarray(model.p0) + taus @ np.asarray(model.J).T + F @ np.asarray(model.C).T
+        return jnp.asarray(np.concatenate([p, taus], axis=1) + noise)
+
+    filters = {
+        "jump test": lambda t: cf.RecursiveEKF(Qm, np.eye(n) * 1e-6, np.zeros((d, d)),
+                                               jump_test=cf.JumpTest(4) if t is None else cf.JumpTest(4, t)),
+        "change points": lambda t: cf.AdaptiveWindowMAP(Qm, max_window=8, P_F0=1.0) if t is None
+        else cf.AdaptiveWindowMAP(Qm, max_window=8, threshold=t, P_F0=1.0),
+    }
+    for name, make in filters.items():
+        told_apart = False
+        for jump in (0.1, 0.2, 0.4):
+            zs = measurements(jump)
+            default, derived, at_16 = (np.asarray(cf.run_filter(make(t), model, zs).F_mean)
+                                       for t in (None, cf.chi2_threshold(d), 16.0))
+            np.testing.assert_array_equal(default, derived)
+            told_apart |= not np.array_equal(default, at_16)
+        assert told_apart, name

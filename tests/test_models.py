@@ -29,7 +29,8 @@ J_ROT = RNG.normal(0, 1.0, N_ACT) * 0.5
 C_ROT = RNG.normal(0, 1.0, D) * 0.5
 J = np.vstack([J_POS, np.outer(AXIS, J_ROT)])
 C = np.vstack([C_POS, np.outer(AXIS, C_ROT)])
-R0 = jaxlie.SO3.exp(jnp.array([0.3, 2.4, -0.6]))
+with cf.core.standard_promotion():  # jaxlie mixes integer and float arrays
+    R0 = jaxlie.SO3.exp(jnp.array([0.3, 2.4, -0.6]))
 POS0 = np.array([0.01, -0.02, 0.2])
 SIG = np.array([1e-3, 1e-3, 1e-3, 0.02, 0.02, 0.02, 0.05, 0.05, 0.05])
 Q = np.diag(SIG**2)
@@ -56,7 +57,8 @@ def _twin_measurements(seed=0):
 
 
 def _so3_measurements(z_twin):
-    rot = jax.vmap(lambda phi: (jaxlie.SO3.exp(phi) @ R0).wxyz)(jnp.asarray(z_twin[:, 3:6]))
+    with cf.core.standard_promotion():
+        rot = jax.vmap(lambda phi: (jaxlie.SO3.exp(phi) @ R0).wxyz)(jnp.asarray(z_twin[:, 3:6]))
     return np.concatenate([z_twin[:, :3], np.asarray(rot), z_twin[:, 6:]], axis=1)
 
 
@@ -122,7 +124,10 @@ def test_a_residual_by_subtraction_is_wrong_on_the_rotation():
                                          jnp.asarray(z[7:])))
     r = np.asarray(SO3_MODEL.residual(jnp.asarray(z), jnp.asarray(h)))
     assert r.shape == (9,)
-    rotvec = lambda q: np.asarray(jaxlie.SO3(jnp.asarray(q)).log())  # noqa: E731
+    def rotvec(q):
+        with cf.core.standard_promotion():
+            return np.asarray(jaxlie.SO3(jnp.asarray(q)).log())
+
     assert np.linalg.norm((rotvec(z[3:7]) - rotvec(h[3:7])) - r[3:6]) > 0.1 * np.linalg.norm(r[3:6])
 
 

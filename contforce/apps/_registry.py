@@ -193,10 +193,10 @@ FILTER_KEYS: dict[str, tuple[type, Any, str]] = {
     "Sigma_F_mN2": (float, 100.0, "paper filter: input force variance per axis (mN²)"),
     "process_force_sigma_mN": (float, 2.0, "recursive/iterated/unscented: force random-walk σ per step (mN); may be 0"),
     "jump_window": (int, None, "recursive: candidate force-jump times in its jump test, in steps (default 0: no test)"),
-    "jump_threshold": (float, None, "recursive: χ²_d threshold of the jump test (default 16)"),
+    "jump_threshold": (float, None, "recursive: χ²_d threshold of the jump test (default: exceeded with probability e⁻⁸ without a jump; 16 for a 2-D force, 18.6 for a 3-D one)"),
     "prior_force_sigma_mN": (float, None, "force prior σ per axis (mN); default 50, window and adaptive 200"),
     "window": (int, None, "window: steps in the sliding window (default 50); adaptive: steps buffered (default 100)"),
-    "change_threshold": (float, None, "adaptive: χ²_d threshold of the change-point test (default 16)"),
+    "change_threshold": (float, None, "adaptive: χ²_d threshold of the change-point test (default: exceeded with probability e⁻⁸ without a change; 16 for a 2-D force, 18.6 for a 3-D one)"),
     "iterations": (int, None, "iterated: Gauss–Newton iterations per step (default 3); window, adaptive: per step (default 2)"),
     "relinearize": (int, None, "window, adaptive: keep each step's linearisation and re-linearise the newest and this "
                     "many more per iteration (default: the whole window)"),
@@ -211,7 +211,8 @@ def fill_filter_defaults(params: dict) -> dict:
     entry = ENTRIES[params["filter"]]
     for key, (field, convert, *owner) in entry.defaults.items():
         if params.get(key) is None:
-            params[key] = convert(class_default(getattr(est, owner[0]) if owner else entry.cls(), field))
+            default = class_default(getattr(est, owner[0]) if owner else entry.cls(), field)
+            params[key] = None if default is None else convert(default)  # None: the class decides (a threshold by d)
     return params
 
 

@@ -23,7 +23,7 @@ import jaxlie
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ..core import SO2, SO3, AbstractForceModel
+from ..core import SO2, SO3, AbstractForceModel, standard_promotion
 
 
 def frame_dim(model: AbstractForceModel) -> int:
@@ -73,7 +73,8 @@ class Setup(eqx.Module):
             piece = value[start:start + part.size]
             start += part.size
             if isinstance(part, SO3):
-                q = jaxlie.SO3.from_matrix(R.T) @ jaxlie.SO3(piece)
+                with standard_promotion():
+                    q = jaxlie.SO3.from_matrix(R.T) @ jaxlie.SO3(piece)
                 piece = q.wxyz
             elif isinstance(part, SO2):
                 piece = piece - jnp.arctan2(R[1, 0], R[0, 0])
@@ -389,7 +390,8 @@ class SensorFrame(AbstractParameter):
             c, s = jnp.cos(u[0]), jnp.sin(u[0])
             dR = jnp.stack([jnp.stack([c, -s]), jnp.stack([s, c])])
         else:
-            dR = jaxlie.SO3.exp(u[:3]).as_matrix()
+            with standard_promotion():
+                dR = jaxlie.SO3.exp(u[:3]).as_matrix()
         return eqx.tree_at(lambda st: (st.frame_rotation, st.frame_translation), setup,
                            (setup.frame_rotation @ dR, setup.frame_translation + u[k:]))
 
@@ -400,7 +402,8 @@ class SensorFrame(AbstractParameter):
         if dR.shape == (2, 2):
             rot = [math.atan2(dR[1, 0], dR[0, 0])]
         else:
-            rot = list(np.asarray(jaxlie.SO3.from_matrix(jnp.asarray(dR)).log()))
+            with standard_promotion():
+                rot = list(np.asarray(jaxlie.SO3.from_matrix(jnp.asarray(dR)).log()))
         return np.asarray(rot + list(np.asarray(t) - t0))
 
 

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 
+from ..core import standard_promotion
 from ._parameters import AbstractParameter, _positive_sigma
 
 
@@ -88,7 +89,8 @@ class GravityDirection(AbstractParameter):
         g0 = setup.model.gravity
         axes = _across(g0)
         omega = axes[0] * u[0] + axes[1] * u[1]
-        R = jaxlie.SO3.exp(omega).as_matrix()
+        with standard_promotion():
+            R = jaxlie.SO3.exp(omega).as_matrix()
         return eqx.tree_at(lambda st: st.model.gravity, setup, R @ g0)
 
 

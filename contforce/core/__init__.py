@@ -3,6 +3,7 @@ interface and its spaces, the linear model and the scenario type. It imports not
 else of contforce; every other package builds on it."""
 
 from . import _precision as _precision  # noqa: F401  (x64 first)
+from ._precision import standard_promotion as standard_promotion
 from ._checks import (
     check_covariance as check_covariance,
     check_vector as check_vector,

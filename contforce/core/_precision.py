@@ -30,3 +30,13 @@ def _x64_requested() -> bool:
 X64: bool = _x64_requested()
 if X64:
     jax.config.update("jax_enable_x64", True)
+
+
+def standard_promotion():
+    """A context (or decorator) in which JAX promotes dtypes the standard way.
+
+    contforce's own arithmetic promotes nothing implicitly (its tests run under
+    `jax_numpy_dtype_promotion="strict"`); jaxlie's SO(3) and SE(3) maths mixes integer
+    and float arrays internally, so every call into jaxlie runs inside this context.
+    """
+    return jax.numpy_dtype_promotion("standard")

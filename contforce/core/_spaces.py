@@ -27,6 +27,8 @@ import jax.numpy as jnp
 import jaxlie
 from jaxtyping import Array, Float
 
+from ._precision import standard_promotion
+
 
 class AbstractSpace(eqx.Module):
     """A measurement space: `size` stored coordinates, a `dim`-dimensional tangent."""
@@ -182,10 +184,12 @@ class SO3(AbstractSpace):
                 for i in np.nonzero(np.abs(norms - 1) > self.norm_tolerance)[0]]
 
     def residual(self, z, h):
-        return (jaxlie.SO3(z) @ jaxlie.SO3(h).inverse()).log()
+        with standard_promotion():
+            return (jaxlie.SO3(z) @ jaxlie.SO3(h).inverse()).log()
 
     def retract(self, h, v):
-        return (jaxlie.SO3.exp(v) @ jaxlie.SO3(h)).wxyz
+        with standard_promotion():
+            return (jaxlie.SO3.exp(v) @ jaxlie.SO3(h)).wxyz
 
 
 class ProductSpace(AbstractSpace):

@@ -6,6 +6,7 @@ batch MAP, evidence and model comparison) on the shared pieces of
 from ._base import (
     AbstractForceFilter as AbstractForceFilter,
     FilterStep as FilterStep,
+    chi2_threshold as chi2_threshold,
     run_filter as run_filter,
 )
 from ._kalman import (

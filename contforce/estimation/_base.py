@@ -18,6 +18,7 @@ result at x), `joseph_update` (the Kalman update in Joseph form),
 from __future__ import annotations
 
 import abc
+import math
 
 import equinox as eqx
 import jax
@@ -121,6 +122,22 @@ def joseph_update(x_prior, P_prior, H, residual, Q, updated=None):
     A = jnp.eye(P_prior.shape[0]) - K @ H
     P = symmetrize(A @ P_prior @ A.T + K @ Q @ K.T)
     return x, P, S, K
+
+
+#: The log of the false-alarm rate of every χ² test a filter makes (the jump test, the
+#: change-point test) unless its threshold is given: e⁻⁸ ≈ 3.4·10⁻⁴ per candidate.
+LOG_FALSE_ALARM = -8.0
+
+
+def chi2_threshold(d: int) -> float:
+    r"""The value a $\chi^2_d$ variable exceeds with probability $e^{-8}$: the default
+    threshold of a test on a d-dimensional load (16 for d = 2, exactly: the tail of
+    $\chi^2_2$ is $e^{-x/2}$; 14.1, 18.6 and 23.2 for d = 1, 3 and 6)."""
+    if d == 2:
+        return -2.0 * LOG_FALSE_ALARM
+    from scipy.special import gammainccinv  # deferred: scipy is not needed to import contforce
+
+    return float(2.0 * gammainccinv(d / 2.0, math.exp(LOG_FALSE_ALARM)))
 
 
 def information_inverse(A):

@@ -18,6 +18,7 @@ from ._base import (
     FilterStep,
     as_matrix,
     as_vector,
+    chi2_threshold,
     information_inverse,
     joseph_update,
     linearized_measurement,
@@ -124,14 +125,15 @@ class JumpTest(eqx.Module):
     $P \leftarrow P + E_\theta (C_\theta + P_{F,0}^{-1})^{-1}E_\theta^\top$, and the
     statistics restart.
 
-    **Arguments:** `window` (M ≥ 1, candidate jump times); `threshold` (default 16, a
-    χ²₂ tail of e⁻⁸ = 3.4·10⁻⁴ per candidate); `components` (default None: every load
-    component): the first `components` of the load may jump, the rest (an
+    **Arguments:** `window` (M ≥ 1, candidate jump times); `threshold` (default None:
+    `chi2_threshold(d)` for the d jumping components, the χ²_d value exceeded with
+    probability e⁻⁸ = 3.4·10⁻⁴ per candidate under no jump; 16 for a 2-D force);
+    `components` (default None: every load component): the first `components` of the load may jump, the rest (an
     `UncertainModel`'s parameters) may not.
     """
 
     window: int = eqx.field(static=True)
-    threshold: float = 16.0
+    threshold: float | None = None
     components: int | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
@@ -165,7 +167,8 @@ class JumpTest(eqx.Module):
         Cm_safe = jnp.where(active[:, None, None], Cm, eye_d[None]) + DIFF_JITTER * eye_d[None]
         stat = jnp.where(active, mahalanobis(Cm_safe, dsum), 0.0)
         best = jnp.argmax(stat)
-        jump = stat[best] > self.threshold
+        threshold = chi2_threshold(d) if self.threshold is None else self.threshold
+        jump = stat[best] > threshold
         Cinv = information_inverse(Cm_safe[best] + information_inverse(P_F0))
         jump_mean = Cinv @ dsum[best]
         x = jnp.where(jump, x + E[best] @ jump_mean, x)

@@ -19,6 +19,7 @@ from ._base import (
     FilterStep,
     as_matrix,
     as_vector,
+    chi2_threshold,
     information_inverse,
     mahalanobis,
     mask,
@@ -411,12 +412,13 @@ class AdaptiveWindowMAP(AbstractForceFilter):
     changes). The step reports $\hat F_h$ and $P_h$ of the final window. The whole
     buffer is kept, so a false cut is undone at the next step.
 
-    `threshold` trades detection against false cuts: each Γ_h of an unchanged 2-D
-    force exceeds 16 (the default) with probability e⁻⁸ = 3.4·10⁻⁴; for a 3-D force
-    that probability needs 18.6 (at 16 it is 1.1·10⁻³).
+    `threshold` trades detection against false cuts. Its default (None) is
+    `chi2_threshold(d)`, the value a Γ_h of an unchanged d-dimensional load exceeds with
+    probability e⁻⁸ = 3.4·10⁻⁴: 16 for a 2-D force, 18.6 for a 3-D one (at 16 a 3-D
+    force is cut falsely with probability 1.1·10⁻³).
 
     **Arguments:** `Q`; `max_window` (default 100, the paper's run length);
-    `threshold` (default 16); `levels` (default 3); `P_F0`, `F0` as in
+    `threshold` (default None: `chi2_threshold(d)`); `levels` (default 3); `P_F0`, `F0` as in
     `SlidingWindowMAP`; `iterations`, linearisations of the buffer per measurement
     (default 2: a Gauss–Newton step over the window, then the test);
     `linearization` (or the convenience `relinearize`) as in `SlidingWindowMAP`.
@@ -424,14 +426,14 @@ class AdaptiveWindowMAP(AbstractForceFilter):
 
     Q: Float[Array, "m m"]
     max_window: int = eqx.field(static=True, default=100)
-    threshold: float = 16.0
+    threshold: float | None = None
     levels: int = eqx.field(static=True, default=3)
     P_F0: Float[Array, "d d"] | float = 0.2**2
     F0: Float[Array, " d"] | float = 0.0
     iterations: int = eqx.field(static=True, default=2)
     linearization: AbstractWindowLinearization = ExactLinearization()
 
-    def __init__(self, Q, max_window: int = 100, threshold: float = 16.0, levels: int = 3, P_F0=0.2**2, F0=0.0,
+    def __init__(self, Q, max_window: int = 100, threshold: float | None = None, levels: int = 3, P_F0=0.2**2, F0=0.0,
                  iterations: int = 2, relinearize: int | None = None, *,
                  linearization: AbstractWindowLinearization | None = None):
         self.Q, self.max_window, self.threshold, self.levels = Q, max_window, threshold, levels
@@ -473,11 +475,12 @@ class AdaptiveWindowMAP(AbstractForceFilter):
         F_h = F[None] + jnp.einsum("hij,hj->hi", P_h, beta_suffix - (prior_info @ (F - F0))[None])
         # Change-point tests, binary segmentation from the whole buffer.
         j = jnp.array(K - 1)
+        threshold = chi2_threshold(d) if self.threshold is None else self.threshold
         for _ in range(self.levels):
             stat = mahalanobis(P_h - P_h[j][None] + DIFF_JITTER * jnp.eye(d)[None], F_h - F_h[j][None])
             stat = jnp.where(lengths < lengths[j], stat, 0.0)
             best = jnp.argmax(stat)
-            j = jnp.where(stat[best] > self.threshold, best, j)
+            j = jnp.where(stat[best] > threshold, best, j)
         F_new, cov = F_h[j], P_h[j]
         taus_new = taus + (terms.g - jnp.einsum("kia,a->ki", terms.G, F_new - F)) * w_all[:, None]
         result = with_finite_check(result, F_new, cov, taus_new)

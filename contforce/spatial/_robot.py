@@ -12,7 +12,7 @@ import jaxlie
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ..core import AbstractForceModel, Linearization, Prediction, ProductSpace, concrete
+from ..core import AbstractForceModel, Linearization, Prediction, ProductSpace, concrete, standard_promotion
 from ..numerics import call_with_throw, inv3
 from ._checks import WHERE as _WHERE, check_loads as _check_loads, check_scalar as _check_scalar
 from ._checks import check_tendons, check_vector as _check_vector, cross_section, material
@@ -437,7 +437,8 @@ def _make_sensor(robot, sensor, at, orientation) -> AbstractSensor:
 
 
 def _pose_value(p, R):
-    return jnp.concatenate([p, jaxlie.SO3.from_matrix(R).wxyz])
+    with standard_promotion():
+        return jnp.concatenate([p, jaxlie.SO3.from_matrix(R).wxyz])
 
 
 def _check_discs(discs, length) -> tuple[float, ...]:

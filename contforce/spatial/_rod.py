@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import jaxlie
 from jaxtyping import Array
 
+from ..core import standard_promotion
 from ..numerics import cross, fixed_step_solve, hat, inv3, mat_mat, mat_t_vec, mat_vec
 from ._layout import Cut, Piece, groups
 from ._solver import SpatialSolver
@@ -311,7 +312,8 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
     straight tendons without external load, first order in the load otherwise."""
     dtype = tensions.dtype
     e3 = jnp.asarray(_E3, dtype=dtype)
-    T = jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.identity(), jnp.zeros(3, dtype))
+    with standard_promotion():
+        T = jaxlie.SE3.from_rotation_and_translation(jaxlie.SO3.identity(), jnp.zeros(3, dtype))
     f = loads.distributed
     n0 = jnp.zeros(3, dtype)
     m0 = jnp.zeros(3, dtype)
@@ -333,10 +335,11 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
             m_b = m_b + piece_tensions[i] * cross(e3, r)
         u = rod.K_bt_inv @ m_b
         twist = jnp.concatenate([e3, u])
-        p_start = T.translation()
-        p_mid = (T @ jaxlie.SE3.exp(twist * ell / 2)).translation()
-        T = T @ jaxlie.SE3.exp(twist * ell)
-        p_end = T.translation()
+        with standard_promotion():
+            p_start = T.translation()
+            p_mid = (T @ jaxlie.SE3.exp(twist * ell / 2)).translation()
+            T = T @ jaxlie.SE3.exp(twist * ell)
+            p_end = T.translation()
         # ∫ f ds and ∫ p × f ds over the piece (Simpson's rule).
         n0 = n0 + f * ell
         m0 = m0 + cross(ell * (p_start + 4 * p_mid + p_end) / 6, f)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import jaxlie
 
-from ..core import SO3, Euclidean, ProductSpace
+from ..core import SO3, Euclidean, ProductSpace, standard_promotion
 from ..numerics import vee
 
 
@@ -49,7 +49,8 @@ class AbstractSensor(eqx.Module):
         a wxyz quaternion if measured."""
         parts = [self.positions(solution)]
         if self.orientation:
-            parts.append(jaxlie.SO3.from_matrix(solution.rotation).wxyz)
+            with standard_promotion():
+                parts.append(jaxlie.SO3.from_matrix(solution.rotation).wxyz)
         return jnp.concatenate(parts)
 
     def tangent(self, rotation, d_positions, d_rotation):
