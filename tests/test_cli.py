@@ -28,6 +28,9 @@ def test_loaded_model_and_bad_input(run_cli):
     assert status == 0, err
     assert "tip pose" in out and "F = [30. 30.] mN" in out
     assert "compiling" in err and "solved in" in err  # what it is doing, on stderr
+    status, out, err = run_cli("model", "--force-mN", "-20000", "0")  # far past buckling: the solve fails
+    assert status == 1 and "tip pose" not in out
+    assert err.splitlines()[-1].startswith("contforce: a non-finite value") and "contforce: contforce" not in err
     status, _, err = run_cli("model", "--length", "-1")
     assert status == 2
     assert "length" in err and err.count("\n") == 1

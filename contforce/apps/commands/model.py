@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"contforce: ... solved in {time.perf_counter() - began:.1f} s", file=sys.stderr, flush=True)
     result = _outcomes()[int(outcome)]
     if result != cf.RESULTS.successful:
-        print(f"contforce: {cf.RESULTS[result]}", file=sys.stderr)
+        print(cf.RESULTS[result], file=sys.stderr)  # the message names contforce itself
         return 1
     p, J, C = (np.asarray(a) for a in (p, J, C))
     np.set_printoptions(precision=6, suppress=False, linewidth=100)
