@@ -38,9 +38,8 @@ def config(trials: int, spatial: bool, mismatch: bool) -> str:
     text = f"[sweep]\ntrials = {trials}\ndevice_batch = 32\nchunk_trials = {trials}\n"
     text += '\n[robot]\nmodel = "spatial"\n' if spatial else ""
     text += UNCERTAINTY if mismatch else ""
-    # the jump test's threshold: the χ²_d tail of e⁻⁸ (16 for the planar 2-D force)
-    text += ("\n[defaults]\nfilter = 'recursive'\njump_window = 30\nprocess_force_sigma_mN = 0.0\n"
-             + ("jump_threshold = 18.6\n" if spatial else ""))
+    # the jump test's default threshold: the χ²_d tail of e⁻⁸ (16 planar, 18.57 spatial)
+    text += "\n[defaults]\nfilter = 'recursive'\njump_window = 30\nprocess_force_sigma_mN = 0.0\n"
     cases = [("spatial-test1", "spatial-test1", 1)] if spatial else CASES
     for name, scenario, average in cases:
         text += f"\n[[case]]\nname = '{name}'\nscenario = '{scenario}'\naverage = {average}\n"

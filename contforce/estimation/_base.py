@@ -132,7 +132,7 @@ LOG_FALSE_ALARM = -8.0
 def chi2_threshold(d: int) -> float:
     r"""The value a $\chi^2_d$ variable exceeds with probability $e^{-8}$: the default
     threshold of a test on a d-dimensional load (16 for d = 2, exactly: the tail of
-    $\chi^2_2$ is $e^{-x/2}$; 14.1, 18.6 and 23.2 for d = 1, 3 and 6)."""
+    $\chi^2_2$ is $e^{-x/2}$; 12.9, 18.6 and 25.0 for d = 1, 3 and 6)."""
     if d == 2:
         return -2.0 * LOG_FALSE_ALARM
     from scipy.special import gammainccinv  # deferred: scipy is not needed to import contforce
