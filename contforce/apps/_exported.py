@@ -1,12 +1,13 @@
 """Traced programs kept between runs of a command (`jax.export`).
 
 JAX's persistent compilation cache (`cli.use_compilation_cache`) keeps what XLA
-compiled, but a new process must still trace the Python function to find its program
-(for a shooting solve with its forward-mode Jacobians, seconds of Python). A command
-that calls one fixed program, like `contforce model`, calls it through `cached_call`:
-the first run exports the traced program (StableHLO, `jax.export`) beside JAX's
-persistent compilation cache (`<cache>/exported/`), a later run with the same structure deserialises it and calls it, tracing
-nothing (and XLA's compile of it is then a hit in the persistent cache).
+compiled, but a new process must still trace the Python function to find its program.
+A command that calls one fixed program, like `contforce model`, calls it through
+`cached_call`: the first run exports the traced program (StableHLO, `jax.export`)
+beside JAX's persistent compilation cache (`<cache>/exported/`), a later run with the
+same structure deserialises it and calls it, tracing nothing (and XLA's compile of it
+is then a hit in the persistent cache). Files of superseded sources are not removed
+(tens of kB each).
 
 A program's file is named by a digest of everything it depends on: the name, the
 source of every contforce module, the JAX and jaxlib versions, the precision, the
