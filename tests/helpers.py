@@ -19,12 +19,11 @@ PAPER_Q = np.diag([1e-6, 1e-6, np.radians(1.0) ** 2, 1e-6, 1e-6])
 DEVICE_BATCH = 8
 
 
-def exact_kalman(J, C, h0, Q, W_tau, W_F, P_F0, zs, tau0_scale=100.0):
-    """The Kalman filter of the random-walk model on x = [τ, F] of a linear model
-    z = h0 + [J C; I 0] x + v, v ~ N(0, Q), written out with NumPy: the reference for
-    the recursive filters. The τ prior is centred on the first τ measurement with
-    covariance `tau0_scale`·Q_ττ, the force prior is N(0, P_F0). Returns the force
-    mean and covariance after every step."""
+def random_walk_start(J, C, Q, W_tau, W_F, P_F0, zs, tau0_scale=100.0):
+    """The random-walk model on x = [τ, F] of a linear model, as the recursive filters
+    start it: `(H, x0, P0, W)`, H = [J C; I 0], the τ prior centred on the first τ
+    measurement with covariance `tau0_scale`·Q_ττ, the force prior N(0, P_F0), and the
+    per-step random-walk covariance W = diag(W_tau, W_F)."""
     import numpy as np
 
     n, d = J.shape[1], C.shape[1]
@@ -35,6 +34,19 @@ def exact_kalman(J, C, h0, Q, W_tau, W_F, P_F0, zs, tau0_scale=100.0):
     P[n:, n:] = P_F0
     W = np.zeros((n + d, n + d))
     W[:n, :n], W[n:, n:] = W_tau, W_F
+    return H, x, P, W
+
+
+def exact_kalman(J, C, h0, Q, W_tau, W_F, P_F0, zs, tau0_scale=100.0):
+    """The Kalman filter of the random-walk model on x = [τ, F] of a linear model
+    z = h0 + [J C; I 0] x + v, v ~ N(0, Q), written out with NumPy: the reference for
+    the recursive filters. The τ prior is centred on the first τ measurement with
+    covariance `tau0_scale`·Q_ττ, the force prior is N(0, P_F0). Returns the force
+    mean and covariance after every step."""
+    import numpy as np
+
+    n, d = J.shape[1], C.shape[1]
+    H, x, P, W = random_walk_start(J, C, Q, W_tau, W_F, P_F0, zs, tau0_scale)
     out = []
     for t, z in enumerate(zs):
         if t > 0:

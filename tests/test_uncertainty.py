@@ -8,7 +8,7 @@ import pytest
 
 import contforce as cf
 from contforce import calibration as cal
-from helpers import PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, exact_kalman
+from helpers import PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, exact_kalman, random_walk_start
 
 W_TAU = np.eye(2) * (0.5e-3) ** 2
 W_F = np.eye(2) * (2e-3) ** 2
@@ -38,15 +38,10 @@ def _schmidt_kalman(J, C, B, h0, zs, Sigma):
     """The Schmidt–Kalman (consider) filter written out with NumPy in its classic
     form (Schmidt 1966): state x = [τ, F] estimated, bias p considered, P_xx, P_xp
     and P_pp = Σ carried; the gain is the optimal one for x alone."""
-    n, d = J.shape[1], C.shape[1]
-    Hx = np.block([[J, C], [np.eye(n), np.zeros((n, d))]])
+    n = J.shape[1]
+    Hx, x, Pxx, W = random_walk_start(J, C, Q, W_TAU, W_F, P_F0, zs)
     Hp = np.vstack([B, np.zeros((n, B.shape[1]))])
-    x = np.concatenate([zs[0, -n:], np.zeros(d)])
-    Pxx = np.zeros((n + d, n + d))
-    Pxx[:n, :n], Pxx[n:, n:] = 100 * Q[-n:, -n:], P_F0
-    Pxp = np.zeros((n + d, B.shape[1]))
-    W = np.zeros((n + d, n + d))
-    W[:n, :n], W[n:, n:] = W_TAU, W_F
+    Pxp = np.zeros((x.shape[0], B.shape[1]))
     out = []
     for t, z in enumerate(zs):
         if t > 0:
