@@ -54,6 +54,10 @@ class SpatialTendonRobot(AbstractForceModel):
         extensible, shearable Cosserat rod.
     - `density` (kg/m³) and `gravity` (m/s², world): the rod's own weight per unit
         length, ρ A g. `distributed_force` (N/m, world): any further uniform load.
+    - `precurvature` $u^*$ (1/m, body frame, (3,)): the backbone's residual curvature
+        and twist where it is free of load, $m = R K_{bt}(u - u^*)$; default zero (a
+        straight rod). The unloaded, unactuated robot is then a helix of curvature
+        $u^*$.
     - `discs`: the spacer discs the tendons run through, their arc lengths (m,
         static) or a count k (k evenly spaced discs, L/k … L); default none. At each
         disc a tendon passing it loses tension to friction at its guide, keeping
@@ -94,6 +98,7 @@ class SpatialTendonRobot(AbstractForceModel):
     density: Float[Array, ""]
     gravity: Float[Array, "3"]
     distributed_force: Float[Array, "3"]
+    precurvature: Float[Array, "3"]
     discs: tuple[float, ...] = eqx.field(static=True)
     disc_friction: Float[Array, " n"]
     disc_mass: Float[Array, ""]
@@ -126,6 +131,7 @@ class SpatialTendonRobot(AbstractForceModel):
         density: ArrayLike = 0.0,
         gravity: ArrayLike = (0.0, 0.0, 0.0),
         distributed_force: ArrayLike = (0.0, 0.0, 0.0),
+        precurvature: ArrayLike = (0.0, 0.0, 0.0),
         discs: int | Sequence[float] | None = None,
         disc_friction: ArrayLike = 0.0,
         disc_mass: ArrayLike = 0.0,
@@ -160,11 +166,12 @@ class SpatialTendonRobot(AbstractForceModel):
         self.K_bt = _stiffness("K_bt", K_bt, "N m^2")
         # Loads carried by the robot.
         _check_scalar("density", density, "kg/m^3", allow_zero=True)
-        _check_vector("gravity", gravity, "m/s^2")
-        _check_vector("distributed_force", distributed_force, "N/m")
+        vectors = (("gravity", gravity, "m/s^2"), ("distributed_force", distributed_force, "N/m"),
+                   ("precurvature", precurvature, "1/m"))
+        for name, value, unit in vectors:
+            _check_vector(name, value, unit)
         self.density = jnp.asarray(density, dtype=float)
-        self.gravity = jnp.asarray(gravity, dtype=float)
-        self.distributed_force = jnp.asarray(distributed_force, dtype=float)
+        self.gravity, self.distributed_force, self.precurvature = (jnp.asarray(v, dtype=float) for _, v, _ in vectors)
         # Tendons.
         tendons = check_tendons(default_tendons() if tendons is None else tuple(tendons))
         self.tendons = tendons
@@ -201,6 +208,7 @@ class SpatialTendonRobot(AbstractForceModel):
             K_bt=self.K_bt,
             K_se_inv=inv3(self.K_se),
             K_bt_inv=inv3(self.K_bt),
+            u_star=self.precurvature,
             routings=tuple(t.routing for t in self.tendons),
             kirchhoff=self.kirchhoff,
         )
@@ -261,8 +269,9 @@ class SpatialTendonRobot(AbstractForceModel):
         tensions, force, moment = _check_loads(self, tensions, force, moment)
         loads = [(self._check_position("point_forces arc length", s), P) for s, P in point_forces]
         samples = tuple(self._check_position("sample_at", s) for s in (sample_at or ()))
-        # No guess travels as NaNs (one compiled program for both).
-        guess = jnp.full(6, jnp.nan) if guess is None else guess
+        # No guess travels as NaNs, and every guess as a strongly typed float array: one
+        # compiled program for all of them.
+        guess = jnp.full(6, jnp.nan, dtype=float) if guess is None else jnp.asarray(guess, dtype=float)
         return call_with_throw(_solve, self, tensions, force, moment, tuple(loads), guess, samples,
                                throw=throw, result_of=_result)
 
