@@ -38,9 +38,10 @@ class RefRod:
     kirchhoff: bool = True
     f: np.ndarray = field(default_factory=lambda: np.zeros(3))  # per unit length, world
     kink: bool = True
+    u_star: np.ndarray = field(default_factory=lambda: np.zeros(3))  # precurvature, body frame
 
     def strains(self, R, n, m):
-        u = np.linalg.solve(self.Kbt, R.T @ m)
+        u = self.u_star + np.linalg.solve(self.Kbt, R.T @ m)
         v = E3 if self.kirchhoff else E3 + np.linalg.solve(self.Kse, R.T @ n)
         return v, u
 

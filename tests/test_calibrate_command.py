@@ -5,6 +5,7 @@ import csv
 import json
 import tomllib
 
+import equinox as eqx
 import jax
 import numpy as np
 import pytest
@@ -101,4 +102,54 @@ def test_bad_logs_and_configs_are_refused_before_any_work(tmp_path, run_cli):
     status, _, err = run_cli("calibrate", str(tmp_path / "load.csv"), "--config", str(tmp_path / "angle.toml"),
                              "--out", str(tmp_path / "out"))
     assert status == 2 and "no tendon routing" in err
+    (tmp_path / "frame.toml").write_text(CONFIG + '[[calibration.per_configuration]]\nkind = "sensor_frame"\n')
+    status, _, err = run_cli("calibrate", str(tmp_path / "load.csv"), "--config", str(tmp_path / "frame.toml"),
+                             "--out", str(tmp_path / "out"))
+    assert status == 2 and "calibration.per_configuration[0]: the sensor frame is shared" in err
     assert not (tmp_path / "out").exists()
+
+
+DRIFT = np.array([0.96, 1.04, 0.97, 1.03, 1.0, 0.98])  # each configuration's tension drift
+
+
+@pytest.mark.slow
+def test_a_per_configuration_tension_scale_absorbs_day_to_day_drift(tmp_path, run_cli):
+    """Configurations recorded with the tension reaching the tendons drifting by up to
+    4 % between them (a rig's friction changing over days), at known loads, the
+    tensions read by a load cell at 0.01 mN m: a fit without a per-configuration
+    nuisance leaves residuals far above the 0.1 mm noise, one with a tension scale per
+    configuration (prior σ 5 %) is at the noise, recovers the stiffness and the shared
+    tension scale within their σ and each drift; the command writes nuisance.csv."""
+    robot = cf.PlanarTendonRobot()
+    loads = np.array([[0, 0], [0, 0], [0.02, 0], [0, 0.02], [0.01, -0.01], [-0.02, 0.01]])
+    truth = planar_truth(robot)
+    Q = np.diag(np.r_[np.diag(PLANAR_Q)[:3], 1e-10, 1e-10])
+    parts = [cal.simulate_static(eqx.tree_at(lambda st: st.tension_scale, truth, truth.tension_scale * DRIFT[c]),
+                                 PLANAR_TAU[c:c + 1], Q, jax.random.key(10 + c), repeats=2, load=loads[c:c + 1])
+             for c in range(len(DRIFT))]
+    data = cal.StaticData(np.concatenate([np.full(2, c) for c in range(len(DRIFT))]),
+                          np.concatenate([d.tensions for d in parts]), np.concatenate([d.outputs for d in parts]),
+                          load=loads)
+    params = [cal.StiffnessScale(0.3), cal.TensionScale(0.3), cal.SensorFrame()]
+    plain = cal.calibrate(robot, data, params, Q)
+    fit = cal.calibrate(robot, data, params, Q, per_configuration=[cal.TensionScale(0.05)])
+    assert bool(plain.ok) and bool(fit.ok)
+    assert float(plain.rmse) > 3e-4 and 0.5e-4 < float(fit.rmse) < 1.2e-4  # the noise: 1e-4 m
+    values = {n: (v, s) for n, v, s in fit.values()}
+    for name, true in (("bending_stiffness_scale", 1.2), ("tension_scale", 0.8)):
+        v, sig = values[name]
+        assert abs(v - true) < 4 * sig, (name, v, sig)
+    # The per-configuration scales, relative to the shared one.
+    drift = np.array([[v for _, v, _ in row] for row in fit.nuisance_values()])[:, 0]
+    drift_sigma = np.asarray(fit.nuisance_sigma)[:, 0]
+    assert np.all(np.abs(np.log(drift / DRIFT)) < 4 * drift_sigma), (drift, drift_sigma)
+    # The command, with the nuisance table.
+    _write_log(tmp_path / "log.csv", data, robot)
+    (tmp_path / "cal.toml").write_text(CONFIG.replace("tau_sigma_mNm = 0.1", "tau_sigma_mNm = 0.01")
+                                       + '[[calibration.per_configuration]]\nkind = "tension_scale"\nsigma = 0.05\n')
+    status, out, err = run_cli("calibrate", str(tmp_path / "log.csv"), "--config", str(tmp_path / "cal.toml"),
+                               "--out", str(tmp_path / "out"))
+    assert status == 0, err
+    rows = list(csv.DictReader((tmp_path / "out" / "nuisance.csv").read_text().splitlines()))
+    assert [r["config"] for r in rows] == [f"c{c}" for c in range(len(DRIFT))]
+    np.testing.assert_allclose([float(r["tension_scale"]) for r in rows], drift, rtol=1e-6)

@@ -88,6 +88,58 @@ def test_linear_calibration_is_the_exact_gaussian_posterior():
     assert 0.7 < float(fit.rmse) / sig_p < 1.1
 
 
+def test_a_per_configuration_nuisance_is_the_exact_gaussian_posterior():
+    """An offset of the output per configuration (`per_configuration`, its own prior,
+    each configuration its own coordinates) beside the shared offset: MAP, the shared
+    parameters' covariance (the nuisance marginalised), each configuration's nuisance
+    and σ, and the data's information are the Gaussian posterior's, in NumPy."""
+    model, data, Q, loads, (sig_p, sig_t) = _linear_problem()
+    s0, s_w = 0.005, 0.001
+    shared = [cal.Offset(lambda m: m.p0, [s0] * 6, name="p0")]
+    per = [cal.Offset(lambda m: m.p0, [s_w] * 6, name="day")]
+    fit = cal.calibrate(model, data, shared, Q, per_configuration=per)
+    assert bool(fit.ok) and fit.nuisance.shape == (data.num_configs, 6)
+    assert fit.nuisance_names == tuple(f"day{k}" for k in range(1, 7))
+    # x = [u (6), τ_c (C × 2), w_c (C × 6)]: z_out = p0 + u + w_c + J τ_c + C F_c.
+    C, n, p = data.num_configs, 2, 6
+    cols = p + C * n + C * p
+    rows, rhs, w = [], [], []
+    for i in range(data.num_rows):
+        c = data.index[i]
+        A = np.zeros((6, cols))
+        A[:, :p] = np.eye(6)
+        A[:, p + c * n:p + (c + 1) * n] = np.asarray(model.J)
+        A[:, p + C * n + c * p:p + C * n + (c + 1) * p] = np.eye(6)
+        rows.append(A)
+        rhs.append(data.outputs[i] - np.asarray(model.p0) - np.asarray(model.C) @ loads[c])
+        w.append(np.full(6, 1 / sig_p))
+        A = np.zeros((n, cols))
+        A[:, p + c * n:p + (c + 1) * n] = np.eye(n)
+        rows.append(A)
+        rhs.append(data.tensions[i])
+        w.append(np.full(n, 1 / sig_t))
+    prior = np.zeros((p + C * p, cols))
+    prior[:p, :p] = np.eye(p)
+    prior[p:, p + C * n:] = np.eye(C * p)
+    weights = np.concatenate(w + [np.array([1 / s0] * p + [1 / s_w] * (C * p))])
+    A = np.concatenate(rows + [prior]) * weights[:, None]
+    b = np.concatenate(rhs + [np.zeros(p + C * p)]) * weights
+    cov = np.linalg.inv(A.T @ A)
+    x = cov @ A.T @ b
+    np.testing.assert_allclose(fit.u, x[:p], rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(fit.u_cov, cov[:p, :p], rtol=1e-7, atol=1e-16)
+    np.testing.assert_allclose(fit.actuation, x[p:p + C * n].reshape(C, n), rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(fit.nuisance, x[p + C * n:].reshape(C, p), rtol=1e-6, atol=1e-10)
+    np.testing.assert_allclose(fit.nuisance_sigma, np.sqrt(np.diag(cov)[p + C * n:]).reshape(C, p), rtol=1e-7)
+    # The data's information on u, τ and the nuisance (with its prior) marginalised.
+    D = np.concatenate(rows + [prior[p:]]) * np.concatenate(w + [np.array([1 / s_w] * (C * p))])[:, None]
+    I = D.T @ D
+    F = I[:p, :p] - I[:p, p:] @ np.linalg.solve(I[p:, p:], I[p:, :p])
+    np.testing.assert_allclose(fit.information, np.linalg.eigvalsh(s0**2 * F), rtol=1e-6, atol=1e-6)
+    with pytest.raises(TypeError, match="per_configuration"):
+        cal.calibrate(model, data, shared, Q, per_configuration=[cal.SensorFrame()])
+
+
 @pytest.mark.xdist_group("docs")  # the calibration guide's example: one compiled program
 def test_planar_stiffness_and_tension_scale_enter_as_their_ratio():
     """Unloaded tip poses see only τ/EI: with both scales free the direction log s_T =
@@ -119,17 +171,20 @@ def test_planar_stiffness_and_tension_scale_enter_as_their_ratio():
 
 
 @pytest.mark.slow
-def test_spatial_calibration_recovers_stiffness_tendon_angle_and_frame():
+def test_spatial_calibration_recovers_stiffness_tendon_angle_precurvature_and_frame():
     """The default spatial robot seen by a camera in a rotated, shifted frame: E off by
-    50 %, tendon 1 turned by 20°, the frame unknown (started from the data), nine
-    unloaded configurations of four backbone points at 1 mm: every parameter within 4σ
-    and the pooled residual within 15 % of the noise. (Four points, not eleven, to
-    compile fewer pieces of the rod; `benchmarks/calibration.py` runs eleven.)"""
+    50 %, tendon 1 turned by 20°, a residual curvature of (0.8, −0.5) 1/m, the frame
+    unknown (started from the data), nine unloaded configurations of four backbone
+    points at 1 mm: every parameter within 4σ and the pooled residual within 15 % of
+    the noise. (Four points, not eleven, to compile fewer pieces of the rod;
+    `benchmarks/calibration.py` runs eleven.)"""
     L = 0.242
     robot = cf.SpatialTendonRobot(sensor="shape", sensor_at=(L / 4, L / 2, 3 * L / 4, L))
-    params = [cal.StiffnessScale(0.5), cal.TendonAngle(0, math.radians(30)), cal.SensorFrame()]
-    truth = np.array([math.log(1.5), math.radians(20), 0.1, -0.2, 0.3, 0.05, -0.02, 0.1])
+    params = [cal.StiffnessScale(0.5), cal.TendonAngle(0, math.radians(30)), cal.Precurvature(2.0),
+              cal.SensorFrame()]
+    truth = np.array([math.log(1.5), math.radians(20), 0.8, -0.5, 0.1, -0.2, 0.3, 0.05, -0.02, 0.1])
     true = cal.setup_at(cal.Setup(robot), params, truth)
+    np.testing.assert_allclose(true.model.precurvature, [0.8, -0.5, 0.0])
     tau = np.array([[0, 0, 0, 0], [2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 2], [1.5, 1, 0, 0],
                     [0, 1, 1.5, 0], [0, 0, 1, 1.5], [1, 0, 0, 1.5]], float)
     Q = np.diag([1e-6] * 12 + [1e-4] * 4)
@@ -140,8 +195,36 @@ def test_spatial_calibration_recovers_stiffness_tendon_angle_and_frame():
     assert np.all(np.abs(z) < 4), z
     assert abs(float(fit.rmse) / 1e-3 - 1) < 0.15
     names = [n for n, _, _ in fit.values()]
-    assert names[:2] == ["bending_stiffness_scale", "tendon1_angle"]
+    assert names[:4] == ["bending_stiffness_scale", "tendon1_angle", "precurvature_x", "precurvature_y"]
     assert abs(fit.values()[0][1] - 1.5) < 4 * fit.values()[0][2]
+
+
+@pytest.mark.slow
+def test_a_pulleys_transmission_is_recovered_from_known_weights():
+    """Known loads logged as m g along the pulley's direction, of which 85 % reaches
+    the robot: with the stiffness known, the load transmission, the tension scale and
+    the frame are recovered within 4σ with a χ² inside its 99 % range; a fit that
+    assumes full transmission is far outside it (the tensions' residuals absorb part
+    of the missing load, so its point residual alone hardly shows it)."""
+    import equinox as eqx
+
+    robot = cf.PlanarTendonRobot()
+    Q, tau = PLANAR_CALIBRATION_Q, PLANAR_CALIBRATION_TAU
+    truth = eqx.tree_at(lambda st: (st.model, st.load_transmission), planar_truth(robot),
+                        (robot, jnp.asarray(0.85)))
+    loads = np.array([[0, 0], [0.03, 0], [0, 0.03], [0.02, 0.02], [0.03, -0.01], [-0.02, 0.03]])
+    data = cal.simulate_static(truth, tau, Q, jax.random.key(5), repeats=2, load=loads)
+    params = [cal.TensionScale(0.3), cal.LoadTransmission(0.3), cal.SensorFrame()]
+    fit = cal.calibrate(robot, data, params, Q)
+    assert bool(fit.ok) and bool(np.all(fit.identifiable))
+    z = (np.asarray(fit.u) - np.array([math.log(0.8), math.log(0.85), 0.3, 0.01, -0.02])) / np.asarray(fit.sigma)
+    assert np.all(np.abs(z) < 4), z
+    from scipy.stats import chi2
+
+    dof = data.num_rows * 5 - 5 - data.num_configs * 2  # residuals − unknowns (u, each τ_c)
+    assert chi2.ppf(0.005, dof) < float(fit.chi2) < chi2.ppf(0.995, dof) and float(fit.rmse) < 1.2e-4
+    full = cal.calibrate(robot, data, [params[0], params[2]], Q)
+    assert float(full.chi2) > 2 * chi2.ppf(0.995, dof + 1), float(full.chi2)
 
 
 def test_kabsch_recovers_a_rotation_and_translation():
@@ -169,6 +252,11 @@ def test_bad_calibration_input_is_named():
         cal.calibrate(robot, data, [cal.StiffnessScale(0.1), cal.StiffnessScale(0.2)], Q)
     with pytest.raises(ValueError, match="no tendon routing"):
         cal.calibrate(robot, data, [cal.TendonAngle(0, 0.1)], Q)
+    with pytest.raises(ValueError, match="PlanarTendonRobot has no precurvature"):
+        cal.calibrate(robot, data, [cal.Precurvature(1.0)], Q)
+    with pytest.raises(ValueError, match="per-configuration parameter is given twice"):
+        cal.calibrate(robot, data, [cal.StiffnessScale(0.1)], Q,
+                      per_configuration=[cal.TensionScale(0.1), cal.TensionScale(0.2)])
     with pytest.raises(ValueError, match="3 tensions per row, the model has 2"):
         cal.calibrate(robot, cal.StaticData([0], np.zeros((1, 3)), np.zeros((1, 3))), [cal.StiffnessScale(0.1)], Q)
     with pytest.raises(ValueError, match="positive definite"):

@@ -184,3 +184,96 @@ def test_estimate_with_uncertain_stiffness_writes_its_estimate(tmp_path, run_cli
     d, var = float(last["d_bending_stiffness_scale"]), float(last["var_d_bending_stiffness_scale"])
     assert abs(d) < 3 * var**0.5 and var < 0.1**2
     assert abs(float(last["Fx"]) - 0.1) < 0.03 and "estimated change" in out
+
+
+def test_static_estimates_recover_known_weights(tmp_path, run_cli):
+    """`--static` on a static log of six configurations, five rows each, four of them
+    under known tip loads of 10–20 mN: one batch MAP per configuration, each equal to
+    `cf.static_load_map` of its rows in Python, and every logged load within 4 of the
+    estimate's σ (Mahalanobis); a bad [static] key is named."""
+    import csv
+
+    import jax
+
+    import contforce as cf
+    from contforce import calibration as cal
+    from helpers import PLANAR_CALIBRATION_TAU as TAU
+
+    robot = cf.PlanarTendonRobot()
+    sig = np.array([1e-4, 1e-4, np.radians(0.1), 1e-4, 1e-4])
+    Q = np.diag(sig**2)
+    loads = np.array([[0, 0], [0, 0], [0.02, 0], [0, 0.02], [0.01, -0.01], [-0.02, 0.01]])
+    data = cal.simulate_static(cal.Setup(robot), TAU, Q, jax.random.key(4), repeats=5, load=loads)
+    with open(tmp_path / "static.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["config", "tau1", "tau2", "x", "y", "theta", "Fx", "Fy"])
+        for i in range(data.num_rows):
+            c = data.index[i]
+            w.writerow([f"pose{c}", *map(repr, data.tensions[i].tolist()), *map(repr, data.outputs[i].tolist()),
+                        *map(repr, loads[c].tolist())])
+    (tmp_path / "cfg.toml").write_text("[estimate]\nposition_sigma_mm = 0.1\nangle_sigma_deg = 0.1\n"
+                                       "tau_sigma_mNm = 0.1\n[static]\nforce_sigma_mN = 200\n")
+    status, out, err = run_cli("estimate", tmp_path / "static.csv", "--static", "--config", tmp_path / "cfg.toml",
+                               "--out", tmp_path / "est")
+    assert status == 0, err
+    rows = read_csv(tmp_path / "est" / "static_estimates.csv")
+    assert [r["config"] for r in rows] == [f"pose{c}" for c in range(6)] and all(r["rows"] == "5" for r in rows)
+    for c, r in enumerate(rows):
+        zs = np.concatenate([data.outputs, data.tensions], axis=1)[data.index == c]
+        est = cf.static_load_map(robot, zs, Q, P_F0=0.2**2)
+        np.testing.assert_allclose([float(r["Fx"]), float(r["Fy"])], est.F, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(float(r["var_Fx"]), est.F_cov[0, 0], rtol=1e-9)
+        assert r["ok"] == "1" and float(r["mahalanobis"]) < 4, r
+    assert "pose3" in out and "from the logged load" in out
+    (tmp_path / "bad.toml").write_text("[static]\nforce_sigma = 200\n")
+    status, _, err = run_cli("estimate", tmp_path / "static.csv", "--static", "--config", tmp_path / "bad.toml",
+                             "--out", tmp_path / "bad")
+    assert status == 2 and "static.force_sigma" in err and not (tmp_path / "bad").exists()
+
+
+@pytest.mark.slow
+def test_static_estimates_pick_the_disc_a_weight_hangs_from(tmp_path, run_cli):
+    """A spatial static log (the shape sensor at four points) of two configurations
+    with 0.1 N hung from the disc at L/2 (its arc length not in the log): with
+    `[static] candidates` at L/2 and L the estimate picks L/2 in both, and equals
+    `cf.compare_models` of its rows in Python."""
+    import csv
+
+    import jax
+
+    import contforce as cf
+    from contforce import calibration as cal
+
+    L = 0.242
+    at = (L / 4, L / 2, 3 * L / 4, L)
+    robot = cf.SpatialTendonRobot(sensor="shape", sensor_at=at)
+    sig = np.r_[[1e-3] * 12, [0.01] * 4]
+    Q = np.diag(sig**2)
+    tau = np.array([[1.5, 0.0, 0.0, 0.5], [0.0, 1.0, 0.5, 0.0]])
+    load = np.array([[0.0, -0.1, 0.0], [0.1, 0.0, 0.0]])
+    data = cal.simulate_static(cal.Setup(robot), tau, Q, jax.random.key(3), repeats=4, load=load,
+                               load_at=[L / 2, L / 2])
+    names = [*robot.actuator_names, *robot.output_space.coordinate_names]
+    with open(tmp_path / "static.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["config", *names])
+        for i in range(data.num_rows):
+            w.writerow([f"c{data.index[i]}", *map(repr, data.tensions[i].tolist()), *map(repr, data.outputs[i].tolist())])
+    (tmp_path / "cfg.toml").write_text(
+        f'[robot]\nmodel = "spatial"\nsensor = "shape"\nsensor_at = {list(at)}\n'
+        "[estimate]\nshape_sigma_mm = 1.0\ntension_sigma_N = 0.01\n"
+        f"[static]\ncandidates = [{L / 2}, {L}]\n")
+    status, out, err = run_cli("estimate", tmp_path / "static.csv", "--static", "--config", tmp_path / "cfg.toml",
+                               "--out", tmp_path / "est")
+    assert status == 0, err
+    rows = read_csv(tmp_path / "est" / "static_estimates.csv")
+    candidates = robot.point_load_candidates([L / 2, L])
+    for c, r in enumerate(rows):
+        assert float(r["at_m"]) == pytest.approx(L / 2)
+        zs = np.concatenate([data.outputs, data.tensions], axis=1)[data.index == c]
+        comp = cf.compare_models(candidates, zs, Q, P_F0=0.2**2)
+        assert int(comp.best) == 0 and float(r["posterior"]) == pytest.approx(float(comp.posterior[0]), rel=1e-9)
+        np.testing.assert_allclose([float(r[k]) for k in ("Fx", "Fy", "Fz")], comp.estimates.F[0], rtol=1e-8,
+                                   atol=1e-12)
+        d = np.asarray(comp.estimates.F[0]) - load[c]
+        assert d @ np.linalg.solve(np.asarray(comp.estimates.F_cov[0]), d) < 16

@@ -269,12 +269,14 @@ def test_a_static_force_filter_approaches_the_n_measurement_bound_from_above():
     """With τ and F static, the full-window MAP's error covariance over many trials
     approaches force_crlb(..., N) and does not beat it, and it reports that covariance.
     Guards the window's Gauss–Newton and its Schur-complement covariance on the real
-    robot; 20 steps show it as well as the 40 used before (200 trials: ±15 %)."""
+    robot, with stored linearisations (4 refreshed per iteration: the same ratios as
+    refreshing all of them, at a quarter of the run time); 20 steps show it as well as
+    40 (200 trials: ±15 %)."""
     T = 20
     F = np.array([0.02, 0.02])
     scenario = cf.Scenario(jnp.tile(jnp.asarray(TAU), (T, 1)), jnp.tile(jnp.asarray(F), (T, 1)))
     bound = np.asarray(cf.force_crlb(ROBOT, TAU, F, Q, T))
-    res = cf.monte_carlo(ROBOT, scenario, cf.SlidingWindowMAP(Q, window=T, iterations=3), Q,
+    res = cf.monte_carlo(ROBOT, scenario, cf.SlidingWindowMAP(Q, window=T, iterations=3, relinearize=3), Q,
                          num_trials=200, seed=1, device_batch=4 * DEVICE_BATCH)
     emp = np.trace(np.cov(res.error[:, -1].T))
     reported = np.trace(res.F_cov[:, -1].mean(axis=0))
@@ -291,8 +293,8 @@ PAPER_FILTERS = {
     # The window filters with stored linearisations, as in the README's spatial rows: the
     # adaptive one is then the program of the adaptive bound test (one compilation). The
     # whole-window method (50-200 linearisations a step, 20-30 s more here) is checked
-    # on the bent model and the linear one above, the sliding window on this robot in
-    # the static-force test, both on the SO(3) model in tests/test_models.py.
+    # on the bent model and the linear one above and on the SO(3) model in
+    # tests/test_models.py.
     "window": lambda N: cf.SlidingWindowMAP(Q / N, window=50, relinearize=3),
     "adaptive": lambda N: cf.AdaptiveWindowMAP(Q / N, relinearize=3),
 }

@@ -6,6 +6,7 @@ import csv
 import math
 import os
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,7 +14,7 @@ import optimistix as optx
 import pytest
 
 import contforce as cf
-from helpers import PAPER_ROBOT as ROBOT, central_difference
+from helpers import PAPER_ROBOT as ROBOT, BentModel, central_difference
 
 pytestmark = pytest.mark.xdist_group("sensors")  # one worker: the tests share compilations
 
@@ -55,17 +56,20 @@ def test_bound_gradients_in_tau_force_and_robot_parameters():
         robot = cf.PlanarTendonRobot(youngs_modulus=E)
         return cf.worst_force_sigma(robot, tau, F, SIG)
 
-    grads = jax.grad(g, argnums=(0, 1, 2))(TAU, F, 210e9)
+    # One compiled program gives the gradient and the values the differences need.
+    value_and_grad = jax.jit(jax.value_and_grad(g, argnums=(0, 1, 2)))
+    E = jnp.asarray(210e9)
+    _, grads = value_and_grad(TAU, F, E)
     hs = (1e-7, 1e-7, 1e3)
-    for k, (arg, h) in enumerate(zip((TAU, F, 210e9), hs)):
-        arg = jnp.atleast_1d(jnp.asarray(arg, dtype=float))
+    for k, (arg, h) in enumerate(zip((TAU, F, E), hs)):
+        arg = jnp.atleast_1d(arg)
         for i in range(arg.shape[0]):
-            args = [TAU, F, 210e9]
+            args = [TAU, F, E]
             up, dn = arg.at[i].add(h), arg.at[i].add(-h)
             args_up, args_dn = list(args), list(args)
             args_up[k] = up if k < 2 else up[0]
             args_dn[k] = dn if k < 2 else dn[0]
-            fd = (float(g(*args_up)) - float(g(*args_dn))) / (2 * h)
+            fd = (float(value_and_grad(*args_up)[0]) - float(value_and_grad(*args_dn)[0])) / (2 * h)
             ad = float(jnp.atleast_1d(grads[k])[i])
             assert ad == pytest.approx(fd, rel=2e-4, abs=1e-12 * abs(fd) + 1e-14)
 
@@ -120,29 +124,86 @@ def test_allocation_keeps_the_budget_and_beats_every_nearby_split():
         assert mean_worst(sig) >= float(a.objective) * (1 - 1e-9)
 
 
-def test_monte_carlo_rmse_gradient_matches_finite_differences():
-    """d(RMSE)/dσ through the filter and the solver, common random numbers. One compiled
-    forward-mode pass gives both the value (for the finite differences) and the
-    directional derivative (the columns that jax.jacfwd batches)."""
+_BENT = np.random.default_rng(0)
+BENT = BentModel(jnp.asarray(_BENT.normal(0, 20, (3, 2))), jnp.asarray(_BENT.normal(0, 8, (3, 2))))
+
+
+@pytest.mark.parametrize("model", [
+    pytest.param(BENT, id="small-model"),
+    pytest.param(ROBOT, id="robot", marks=pytest.mark.slow),  # through the rod's solve too
+])
+def test_monte_carlo_rmse_gradient_matches_finite_differences(model):
+    """d(RMSE)/dσ through the filter (and, on the robot, the solver), common random
+    numbers. One compiled forward-mode pass gives both the value (for the finite
+    differences) and the directional derivative (the columns that jax.jacfwd
+    batches)."""
     scenario = cf.paper_test2(num_steps=12)
     sig = jnp.array([1e-3, 1e-3, math.radians(1.0), 1e-3, 1e-3])
     make = lambda Q: cf.PaperEKF(Q, jnp.eye(2) * 1e-4)
-    rmse = lambda s: cf.monte_carlo_rmse(ROBOT, scenario, make, s, num_trials=8, num_average=100)
+    rmse = lambda s: cf.monte_carlo_rmse(model, scenario, make, s, num_trials=8, num_average=100)
     jvp = jax.jit(lambda s, v: jax.jvp(rmse, (s,), (v,)))
     for i in range(5):
         e = jnp.zeros(5).at[i].set(1.0)
         _, grad_i = jvp(sig, e)
-        h = 1e-6 * float(sig[i])
+        h = 1e-4 * float(sig[i])
         fd = (float(jvp(sig + h * e, e)[0]) - float(jvp(sig - h * e, e)[0])) / (2 * h)
         assert float(grad_i) == pytest.approx(fd, rel=1e-4)
 
 
+def nuisance_bound(J, C, J_u, sig, N, prior, free):
+    """NumPy: the load's bound from N measurements of one configuration (each its own
+    unknown τ) with the parameter columns `free` unknown under their prior σ."""
+    n, d = J.shape[1], C.shape[1]
+    J_u = J_u[:, free]
+    A = np.block([[J, C, J_u], [np.eye(n), np.zeros((n, d + J_u.shape[1]))]])
+    info = A.T @ np.diag(1 / np.asarray(sig) ** 2) @ A
+    I = N * (info[n:, n:] - info[n:, :n] @ np.linalg.solve(info[:n, :n], info[:n, n:]))
+    I[d:, d:] += np.diag(1 / np.asarray(prior)[free] ** 2)
+    return np.linalg.inv(I)[:d, :d]
+
+
 def test_sensors_command_writes_the_study(tmp_path, run_cli):
+    """The study, with the bound when the stiffness and the tension scale are unknown
+    (`[uncertainty]`, nuisance.csv) against the joint information in NumPy, J, C, the
+    parameter columns and the prior-σ gradient by central differences."""
     cfg = tmp_path / "s.toml"
-    cfg.write_text("[sensors]\nmc_trials = 0\ngrid_points = 7\ntarget_force_sigma_mN = 5.0\n")
+    cfg.write_text("[sensors]\nmc_trials = 0\ngrid_points = 7\ntarget_force_sigma_mN = 5.0\n"
+                   '[[uncertainty.parameters]]\nkind = "stiffness_scale"\nsigma = 0.2\n'
+                   '[[uncertainty.parameters]]\nkind = "tension_scale"\nsigma = 0.05\n')
     out = tmp_path / "study"
-    status, _, err = run_cli("sensors", cfg, "--out", out)
+    status, stdout, err = run_cli("sensors", cfg, "--out", out)
     assert status == 0, err
+    with open(out / "nuisance.csv") as f:
+        nuisance = list(csv.DictReader(f))
+    with open(out / "sensitivities.csv") as f:
+        to_si = {"mm": 1e-3, "deg": math.pi / 180, "mNm": 1e-3}
+        sig = np.array([float(r["sigma"]) * to_si[r["unit"]] for r in csv.DictReader(f)])
+    robot, tau, load = cf.PlanarTendonRobot(), jnp.array([12e-3, 6e-3]), jnp.zeros(2)
+    # J, C and the parameter columns, all by central differences of the tip pose
+    pose = lambda r, t, f: np.asarray(r.tip_pose(jnp.asarray(t), jnp.asarray(f)))  # noqa: E731
+    J = central_difference(lambda t: pose(robot, t, load), np.asarray(tau), 1e-7)
+    C = central_difference(lambda f: pose(robot, tau, f), np.zeros(2), 1e-6)
+    h = 1e-5
+    stiff = lambda e: pose(eqx.tree_at(lambda r: r.bending_stiffness, robot,  # noqa: E731
+                                       robot.bending_stiffness * math.exp(e)), tau, load)
+    tense = lambda e: pose(robot, tau * math.exp(e), load)  # noqa: E731
+    J_u = np.stack([(stiff(h) - stiff(-h)) / (2 * h), (tense(h) - tense(-h)) / (2 * h)], axis=1)
+    prior = np.array([0.2, 0.05])
+    worst = lambda B: math.sqrt(np.linalg.eigvalsh(B)[-1]) * 1e3  # noqa: E731
+    rms = lambda p: math.sqrt(np.trace(nuisance_bound(J, C, J_u, sig, 100, p, [0, 1]))) * 1e3  # noqa: E731
+    rows = {(r["parameter"], r["coordinate"]): r for r in nuisance}
+    expect = {("known", ""): [], ("all unknown", ""): [0, 1], ("bending_stiffness_scale", "bending_stiffness_scale"): [0],
+              ("tension_scale", "tension_scale"): [1]}
+    assert list(rows) == list(expect)
+    for key, free in expect.items():
+        B = nuisance_bound(J, C, J_u, sig, 100, prior, free)
+        assert float(rows[key]["worst_force_sigma_mN"]) == pytest.approx(worst(B), rel=1e-6), key
+    for k, key in enumerate(list(expect)[2:]):
+        step = np.where(np.arange(2) == k, 1e-6, 0.0)
+        fd = (rms(prior + step) - rms(prior - step)) / 2e-6
+        assert float(rows[key]["d_rms_mN_per_prior_sigma"]) == pytest.approx(fd, rel=1e-4), key
+    assert float(rows["all unknown", ""]["worst_force_sigma_mN"]) > 1.05 * float(rows["known", ""]["worst_force_sigma_mN"])
+    assert "with the [uncertainty] parameters unknown" in stdout
     with open(out / "sensitivities.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["sensor"] for r in rows] == ["x", "y", "theta", "tau1", "tau2"]

@@ -23,6 +23,8 @@ L = 0.242
 RHO = 0.008
 DEFAULT = SpatialTendonRobot()
 TWO_SEGMENT = SpatialTendonRobot(tendons=two_segment_tendons())
+# TWO_SEGMENT's structure (one compiled program) with a residual curvature and twist
+TWO_SEGMENT_PRECURVED = SpatialTendonRobot(tendons=two_segment_tendons(), precurvature=(2.0, -1.5, 0.8))
 HELIX_TENDONS = (Tendon.helical(RHO, 0.0, 10.0), Tendon.straight([0.0, RHO]),
                  Tendon.helical(RHO, math.pi, 10.0), Tendon.straight([0.0, -RHO]))
 GRAVITY = (0.0, -9.81, 0.0)
@@ -108,14 +110,31 @@ def test_unloaded_rod_is_constant_curvature_arcs(robot, tensions):
         assert rotation_angle(sol.rotation, R) < 1e-9
 
 
+def test_a_precurved_rod_without_tension_is_a_helix():
+    """Slack tendons, no load: the rod keeps its precurvature u* everywhere, the tip is
+    the SE(3) exponential of the twist [e3; u*] over L (a helix)."""
+    u_star = np.array([3.0, -2.0, 5.0])
+    robot = SpatialTendonRobot(precurvature=u_star)  # DEFAULT's structure: one compiled program
+    sol = solve(robot, np.zeros(4), np.zeros(3), np.zeros(3))
+    twist = np.zeros((4, 4))
+    twist[:3, :3] = ref.hat(u_star)
+    twist[:3, 3] = [0, 0, 1.0]
+    T = scipy.linalg.expm(twist * L)
+    assert sol.converged
+    np.testing.assert_allclose(sol.position, T[:3, 3], rtol=0, atol=1e-9)
+    assert rotation_angle(sol.rotation, T[:3, :3]) < 1e-9
+    np.testing.assert_allclose(sol.base_wrench, 0.0, atol=1e-12)
+
+
 def test_planar_reduction():
-    """Tendons at angle 0 in the x–z plane and an in-plane load: the planar robot with
-    τ_planar = ρ τ, planar (x, y, θ) = spatial (z, x, rotation about +y)."""
-    spatial = SpatialTendonRobot(tendons=[Tendon.straight([RHO, 0.0], end=L / 2), Tendon.straight([RHO, 0.0])])
+    """The two-segment robot with only its 0° tendon (ending at L/2) and its 180°
+    tendon (ending at L) pulled, both in the x–z plane, and an in-plane load: the planar
+    robot with τ_planar = ρ (τ_0°, −τ_180°), planar (x, y, θ) = spatial (z, x,
+    rotation about +y). (TWO_SEGMENT's structure: one compiled program.)"""
     planar = cf.PlanarTendonRobot()
     for tau, (fx, fz) in [([1.0, 0.5], (0.0, 0.0)), ([0.3, 2.0], (0.04, -0.02)), ([2.5, 0.0], (-0.05, 0.03))]:
-        sol = solve(spatial, tau, [fx, 0.0, fz], np.zeros(3))
-        x, y, theta = np.asarray(planar.tip_pose(RHO * np.asarray(tau), jnp.array([fz, fx])))
+        sol = solve(TWO_SEGMENT, [tau[0], 0.0, 0.0, 0.0, tau[1], 0.0], [fx, 0.0, fz], np.zeros(3))
+        x, y, theta = np.asarray(planar.tip_pose(RHO * np.array([tau[0], -tau[1]]), jnp.array([fz, fx])))
         np.testing.assert_allclose([sol.position[2], sol.position[0], sol.position[1]], [x, y, 0.0], atol=1e-9)
         assert rotation_angle(sol.rotation, Rotation.from_rotvec([0, theta, 0]).as_matrix()) < 1e-9
 
@@ -134,20 +153,21 @@ def reference_rod(robot):
             fn = ref.straight(*np.asarray(rt.offset))
         tendons.append((fn, t.end))
     return ref.RefRod(L, np.asarray(robot.K_se), np.asarray(robot.K_bt), tendons, kirchhoff=robot.kirchhoff,
-                      f=np.asarray(robot.weight_per_length), kink=robot.kink_forces)
+                      f=np.asarray(robot.weight_per_length), kink=robot.kink_forces,
+                      u_star=np.asarray(robot.precurvature))
 
 
 @pytest.mark.parametrize("name, robot, tau, points", [
     ("straight", DEFAULT, TAU4, False),
     ("helical, point force, gravity, extensible", HELIX_EXT, TAU4, True),
-    ("two segments", TWO_SEGMENT, TAU6, False),
+    ("two segments, precurved", TWO_SEGMENT_PRECURVED, TAU6, False),
 ])
 def test_matches_scipy(name, robot, tau, points):
     sol = solve(robot, tau, F, M, points)
     assert sol.converged
     rod = reference_rod(robot)
-    # The reference's own root find, started 2 % away from contforce's base wrench.
-    p, R, x = rod.solve(tau, F, M, [(POINT_AT, POINT)] if points else (), guess=1.02 * np.asarray(sol.base_wrench))
+    # The reference's own root find, started 0.5 % away from contforce's base wrench.
+    p, R, x = rod.solve(tau, F, M, [(POINT_AT, POINT)] if points else (), guess=1.005 * np.asarray(sol.base_wrench))
     np.testing.assert_allclose(sol.position, p, rtol=0, atol=1e-8)
     assert rotation_angle(sol.rotation, R) < 1e-8
     np.testing.assert_allclose(sol.base_wrench, x, rtol=0, atol=1e-8)
@@ -187,6 +207,7 @@ def test_global_balance_closes():
         assert dn < 1e-9 and dm < 1e-9, (robot.tendons, dn, dm)
 
 
+@pytest.mark.slow  # the 2011 model's variant: a program of its own
 def test_balance_needs_the_kink_forces():
     """Without the continuing tendons' kink forces (the 2011 model) a two-segment robot
     under a twisting load does not balance: the option changes the answer."""

@@ -30,6 +30,11 @@ PARAMETER_KEYS = {
     "friction_loss": {"sigma": (float, None, "prior σ of the friction at each disc (the robot's disc_friction μ: "
                                          "e^(-μ) of the tension kept per disc)"),
                       "mean": (float, 0.0, "prior mean of μ (one value for every tendon)")},
+    "precurvature": {"sigma": (float, None, "prior σ of the residual curvature's two bending components (1/m)"),
+                     "twist_sigma": (float, None, "prior σ of its twist (1/m); default: the twist not estimated")},
+    "load_transmission": {"sigma": (float, None, "prior σ of log(share): the share of the log's known loads that "
+                                                 "reaches the robot (a weight over a pulley)"),
+                          "mean": (float, 1.0, "prior mean of the share")},
     "gravity_direction": {"sigma_deg": (float, None, "prior σ of gravity's tilt across its nominal direction (deg, "
                                                      "per axis)")},
     "field_scale": {"field": (str, None, "a positive array field of the robot (e.g. density)"),
@@ -47,7 +52,7 @@ TRUTH_KEYS = {
     "friction_loss": {"truth": (float, None, "the true μ in the simulation (default: the prior mean)")},
 }
 
-_OPTIONAL = {("tension_scale", "tendon"), ("friction_loss", "truth"), ("stiffness_scale", "truth"), ("tension_scale", "truth"),
+_OPTIONAL = {("tension_scale", "tendon"), ("precurvature", "twist_sigma"), ("friction_loss", "truth"), ("stiffness_scale", "truth"), ("tension_scale", "truth"),
              ("tendon_angle", "truth_deg"), ("tendon_offset", "truth"), ("field_scale", "truth")}
 
 
@@ -105,6 +110,10 @@ def parameter(values: dict, model):
         return cal.TendonOffset(tendon, values["sigma"], mean=values["mean"])
     if kind == "friction_loss":
         return cal.FrictionLoss(values["sigma"], mean=values["mean"])
+    if kind == "load_transmission":
+        return cal.LoadTransmission(values["sigma"], mean=values["mean"])
+    if kind == "precurvature":
+        return cal.Precurvature(values["sigma"], twist_sigma=values["twist_sigma"])
     if kind == "gravity_direction":
         return cal.GravityDirection(math.radians(values["sigma_deg"]))
     if kind == "sensor_frame":

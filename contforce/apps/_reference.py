@@ -45,8 +45,8 @@ def config_reference() -> str:
     out = [
         "A config is a TOML file. Its tables: `[sweep]` (sweeps only), `[robot]`, "
         "`[scenarios.NAME]` (sweeps), `[defaults]` and `[[case]]` (sweeps), `[estimate]` "
-        "(`contforce estimate`), `[sensors]` (`contforce sensors`) and `[calibration]` (`contforce "
-        "calibrate`). An unknown key, a wrong "
+        "(`contforce estimate`), `[static]` (`contforce estimate --static`), `[sensors]` (`contforce "
+        "sensors`), `[uncertainty]` and `[calibration]` (`contforce calibrate`). An unknown key, a wrong "
         "type or an impossible value exits with status 2 naming the key, before any work. A "
         "default of — is the filter class's own (read from the class), or unused.",
         "## `[sweep]`",
@@ -72,7 +72,13 @@ def config_reference() -> str:
             key_table("key", study_keys(robot)),
         ]
     from ._parameters import PARAMETER_KEYS
+    from .commands._static_estimate import STATIC_KEYS
     from .commands.calibrate import CALIBRATION_KEYS
+
+    out += ["## `[static]` (`contforce estimate --static`)",
+            "One load estimate per configuration of a static log (the format of `contforce calibrate`); the "
+            "noise is `[estimate]`'s sensor σ keys.",
+            key_table("key", STATIC_KEYS)]
 
     out += ["## `[calibration]` (`contforce calibrate`)",
             "Besides these, the noise of one row: the robot model's sensor σ keys (as in a case).",
@@ -85,11 +91,12 @@ def config_reference() -> str:
     from ._parameters import TRUTH_KEYS
     from ._uncertainty import CASE_KEYS, UNCERTAINTY_KEYS
 
-    out += ["## `[uncertainty]` (`contforce sweep`, `contforce estimate`)",
+    out += ["## `[uncertainty]` (`contforce sweep`, `contforce estimate`, `contforce sensors`)",
             "The robot's uncertain parameters. A case's (or `[estimate]`'s) `parameters` key says what its "
             "filter does with them (the keys below). In a sweep, a mismatch study: the truth is simulated with "
             "each parameter at its `truth`, and the summary's bound is the one with the parameters unknown "
-            "under their prior; `estimate` takes no truth (the log is the truth).",
+            "under their prior; `estimate` takes no truth (the log is the truth); `sensors` writes the bound "
+            "with them unknown, what each costs and which prior to shrink first (`nuisance.csv`).",
             key_table("key", UNCERTAINTY_KEYS),
             key_table("case key", CASE_KEYS),
             "### `[[uncertainty.parameters]]` tables",

@@ -10,6 +10,7 @@ from ._model import SetupModel as SetupModel
 from ._simulate import simulate_static as simulate_static
 from ._parameters import (
     AbstractParameter as AbstractParameter,
+    LoadTransmission as LoadTransmission,
     Offset as Offset,
     Scale as Scale,
     SensorFrame as SensorFrame,
@@ -20,7 +21,7 @@ from ._parameters import (
     TensionScale as TensionScale,
     setup_at as setup_at,
 )
-from ._rig import FrictionLoss as FrictionLoss, GravityDirection as GravityDirection
+from ._rig import FrictionLoss as FrictionLoss, GravityDirection as GravityDirection, Precurvature as Precurvature
 from ._bounds import (
     ParameterBound as ParameterBound,
     ParameterLinearization as ParameterLinearization,

@@ -15,8 +15,17 @@ comes from forward-mode differentiation through the rod's solve (exact, through 
 implicit function theorem). With $A$ that Jacobian at the MAP, the Laplace covariance
 is $(A^\top A)^{-1}$ and the marginal covariance of $u$ its leading block.
 
-**Identifiability.** The data's information on $u$, the actuation marginalised
-(a Schur complement of $A^\top A$ without the prior), whitened by the prior
+**Per-configuration nuisance.** Parameters given as `per_configuration` have their
+own coordinates $w_c$ in every configuration, each with the parameter's prior
+($w_c \sim N(w_0, \mathrm{diag}(\sigma^2))$, independent across configurations),
+applied on top of the shared ones: a tension scale with a tight prior per day or per
+configuration lets data recorded on different days share one calibration. They are
+unknowns like $\tau_c$ and are marginalised like them in the covariance and the
+identifiability report; the calibrated `setup` holds the shared parameters only.
+
+**Identifiability.** The data's information on $u$, the actuation (and any
+per-configuration nuisance, with its prior) marginalised (a Schur complement of
+$A^\top A$ without the prior on $u$), whitened by the prior
 $\Sigma_0^{1/2}$, has eigenvalues $\lambda_k$: along an eigenvector the posterior
 variance is $1/(1 + \lambda_k)$ of the prior's. A direction with $\lambda_k$ below
 `threshold` (default 1: the data say less than the prior) is reported as not
@@ -56,7 +65,10 @@ class Calibration(eqx.Module):
     eigenvalues (ascending) and eigenvectors (columns, in prior-whitened
     coordinates) of the data's whitened information on u; `identifiable` (p,): each
     direction's eigenvalue ≥ `threshold`; `chi2`: the data's whitened squared
-    residual; `num_steps`; `result`: a `cf.RESULTS`.
+    residual; `num_steps`; `result`: a `cf.RESULTS`. With `per_configuration`
+    parameters: `per_configuration`, `nuisance_names` (q,), `nuisance` (C, q) and
+    `nuisance_sigma` (C, q): each configuration's MAP coordinates and their posterior
+    σ (empty, q = 0, without).
     """
 
     setup: Setup
@@ -77,6 +89,10 @@ class Calibration(eqx.Module):
     chi2: Float[Array, ""]
     num_steps: Int[Array, ""]
     result: RESULTS
+    per_configuration: tuple[AbstractParameter, ...] = ()
+    nuisance_names: tuple[str, ...] = eqx.field(static=True, default=())
+    nuisance: Float[Array, "C q"] | None = None
+    nuisance_sigma: Float[Array, "C q"] | None = None
 
     @property
     def ok(self):
@@ -100,16 +116,13 @@ class Calibration(eqx.Module):
     def values(self) -> list[tuple[str, float, float]]:
         """Each coordinate's `(name, value, σ)`: for a log-scale parameter the scale
         and its σ by the delta method, else the coordinate itself (SI, rad)."""
-        out, k = [], 0
-        u, sig = np.asarray(self.u), np.asarray(self.sigma)
-        for p in self.parameters:
-            m = p.dim(self.setup.model)
-            val = np.asarray(p.value(jnp.asarray(u[k:k + m])))
-            scale = np.where(np.isclose(val, u[k:k + m]), 1.0, val)  # d exp(u) = exp(u) du
-            for j in range(m):
-                out.append((self.names[k + j], float(val[j]), float(scale[j] * sig[k + j])))
-            k += m
-        return out
+        return _values(self.parameters, self.names, self.u, self.sigma, self.setup.model)
+
+    def nuisance_values(self) -> list[list[tuple[str, float, float]]]:
+        """Per configuration, each per-configuration coordinate's `(name, value, σ)`
+        as `values` gives them."""
+        return [_values(self.per_configuration, self.nuisance_names, w, s, self.setup.model)
+                for w, s in zip(np.asarray(self.nuisance), np.asarray(self.nuisance_sigma))]
 
     def unidentifiable(self) -> list[dict[str, float]]:
         """The directions the data cannot separate: for each, the coordinates' weights
@@ -123,15 +136,31 @@ class Calibration(eqx.Module):
         return out
 
 
+def _values(parameters, names, u, sigma, model) -> list[tuple[str, float, float]]:
+    out, k = [], 0
+    u, sig = np.asarray(u), np.asarray(sigma)
+    for p in parameters:
+        m = p.dim(model)
+        val = np.asarray(p.value(jnp.asarray(u[k:k + m])))
+        scale = np.where(np.isclose(val, u[k:k + m]), 1.0, val)  # d exp(u) = exp(u) du
+        for j in range(m):
+            out.append((names[k + j], float(val[j]), float(scale[j] * sig[k + j])))
+        k += m
+    return out
+
+
 def calibrate(model, data: StaticData, parameters: Sequence[AbstractParameter], Q, *,
-              setup: Setup | None = None, initial_frame: bool = True, max_steps: int = 100,
-              rtol: float = 1e-8, atol: float = 1e-8, threshold: float = 1.0) -> Calibration:
+              per_configuration: Sequence[AbstractParameter] = (), setup: Setup | None = None,
+              initial_frame: bool = True, max_steps: int = 100, rtol: float = 1e-8, atol: float = 1e-8,
+              threshold: float = 1.0) -> Calibration:
     """Calibrate `parameters` of `model` (a `cf.AbstractForceModel`) from static
     `data` (see the module docstring). `Q` is one row's measurement covariance in the
     measurement's tangent space (outputs, then the actuators; the model's
     `measurement_space`); with missing outputs its output block must be diagonal.
     `setup` is the nominal setup (default `Setup(model)`: unit tension scales, the
-    sensor frame the base's). With a `SensorFrame` parameter and `initial_frame`, the
+    sensor frame the base's). `per_configuration`: parameters with their own
+    coordinates in each configuration (see the module docstring; not a
+    `SensorFrame`). With a `SensorFrame` parameter and `initial_frame`, the
     frame starts at the rigid fit of the measured positions to the nominal model's
     (each configuration's mean). Never raises once started: a failed solve or no
     convergence within `max_steps` is reported in `result`."""
@@ -150,6 +179,15 @@ def calibrate(model, data: StaticData, parameters: Sequence[AbstractParameter], 
     names = tuple(n for p in parameters for n in p.names(model))
     if len(set(names)) != len(names):
         raise ValueError(f"calibrate: a parameter is given twice ({', '.join(names)})")
+    per_configuration = tuple(per_configuration)
+    for k, p in enumerate(per_configuration):
+        if not isinstance(p, AbstractParameter) or isinstance(p, SensorFrame):
+            raise TypeError(f"calibrate: per_configuration[{k}] must be a parameter other than a SensorFrame, "
+                            f"got {type(p).__name__}")
+        p.check(model)
+    nuisance_names = [n for p in per_configuration for n in p.names(model)]
+    if len(set(nuisance_names)) != len(nuisance_names):
+        raise ValueError(f"calibrate: a per-configuration parameter is given twice ({', '.join(nuisance_names)})")
     if sum(isinstance(p, SensorFrame) for p in parameters) > 1:
         raise ValueError("calibrate: give at most one SensorFrame")
     mt = model.measurement_space.dim
@@ -168,13 +206,14 @@ def calibrate(model, data: StaticData, parameters: Sequence[AbstractParameter], 
     if not isinstance(setup, Setup):
         raise TypeError(f"calibrate: setup must be a cf.calibration.Setup, got {type(setup).__name__}")
 
-    problem = _Problem(setup, parameters, _groups(model, data), jnp.asarray(data.index),
+    problem = _Problem(setup, parameters, per_configuration, _groups(model, data), jnp.asarray(data.index),
                        jnp.asarray(data.tensions), jnp.asarray(data.outputs), jnp.asarray(data.config_loads(d)),
                        data.load_frame == "sensor", jnp.linalg.cholesky(jnp.asarray(Q)))
     u0 = np.asarray(problem.prior_mean())
     if initial_frame and any(isinstance(p, SensorFrame) for p in parameters):
         u0 = _initial_frame(problem, u0, data)
-    x0 = (jnp.asarray(u0), jnp.asarray(data.config_mean_tensions()))
+    w0 = jnp.broadcast_to(problem.nuisance_mean(), (data.num_configs, problem.nuisance_mean().shape[0]))
+    x0 = (jnp.asarray(u0), jnp.asarray(data.config_mean_tensions()), w0)
     return _calibrate(problem, x0, int(max_steps), float(rtol), float(atol), float(threshold))
 
 
@@ -205,6 +244,7 @@ def _groups(model, data):
 class _Problem(eqx.Module):
     setup: Setup
     parameters: tuple
+    per_configuration: tuple
     groups: tuple
     index: Int[Array, " N"]
     tensions: Float[Array, "N n"]
@@ -219,19 +259,27 @@ class _Problem(eqx.Module):
     def prior_sigma(self):
         return jnp.concatenate([p.prior_sigma(self.setup.model) for p in self.parameters])
 
+    def nuisance_mean(self):
+        return jnp.concatenate([jnp.zeros(0)] + [p.prior_mean(self.setup) for p in self.per_configuration])
+
+    def nuisance_sigma(self):
+        return jnp.concatenate([jnp.ones(0)] + [p.prior_sigma(self.setup.model) for p in self.per_configuration])
+
     def setup_at(self, u):
         return setup_at(self.setup, self.parameters, u)
 
-    def predict(self, setup, tau):
-        return predict_configs(setup, self.groups, tau, self.loads, self.load_in_sensor)
-
     def residuals(self, x):
-        """The whitened residual vector (prior rows, then each row's), the sensor-frame
-        predictions (C, size) and the solves' result."""
-        u, tau = x
+        """The whitened residual vector (the priors' rows: u's, then each
+        configuration's nuisance; then each row's), the sensor-frame predictions (C,
+        size) and the solves' result."""
+        u, tau, w = x
         setup = self.setup_at(u)
-        values, status = self.predict(setup, tau)
-        h_out = jax.vmap(setup.to_sensor)(values)
+        nuisance = (self.per_configuration, w) if self.per_configuration else None
+        values, status = predict_configs(setup, self.groups, tau, self.loads, self.load_in_sensor, nuisance)
+        if nuisance is None:
+            h_out = jax.vmap(setup.to_sensor)(values)
+        else:
+            h_out = jax.vmap(lambda wc, v: setup_at(setup, self.per_configuration, wc).to_sensor(v))(w, values)
         model = setup.model
 
         def row(c, z_out, z_tau):
@@ -241,22 +289,31 @@ class _Problem(eqx.Module):
 
         r = jax.vmap(row)(self.index, self.outputs, self.tensions)
         prior = (u - self.prior_mean()) / self.prior_sigma()
-        return jnp.concatenate([prior, r.reshape(-1)]), h_out, status
+        nuisance_prior = (w - self.nuisance_mean()[None, :]) / self.nuisance_sigma()[None, :]
+        return jnp.concatenate([prior, nuisance_prior.reshape(-1), r.reshape(-1)]), h_out, status
 
 
-def predict_configs(setup: Setup, groups, tau, loads, load_in_sensor: bool):
+def predict_configs(setup: Setup, groups, tau, loads, load_in_sensor: bool, nuisance=None):
     """Each configuration's output in the base frame (C, size) and the solves'
     result (one for all): configuration c at actuation `tau[c]` (measured; the
     setup's tension scale applied) under `loads[c]` (in the sensor's frame if
-    `load_in_sensor`), `groups` saying where each configuration's load acts."""
+    `load_in_sensor`; the setup's load transmission applied), `groups` saying where each configuration's load acts;
+    `nuisance = (parameters, w)` applies configuration c's coordinates `w[c]` of
+    per-configuration parameters on top of `setup`."""
     if load_in_sensor:
         D = setup.frame_translation.shape[0]
         loads = jax.vmap(lambda F: jax.vmap(setup.to_base)(F.reshape(-1, D)).reshape(-1))(loads)
+    loads = setup.load_transmission * loads
+    per, w = nuisance if nuisance is not None else ((), jnp.zeros((tau.shape[0], 0)))
     values = jnp.zeros((tau.shape[0], setup.model.output_space.size))
     status = RESULTS.successful
     for s, cs in groups:
-        model = setup.model if s is None else setup.model.estimating("point", s)
-        pred = jax.vmap(lambda t, f: model.predict(setup.tension_scale * t, f))(tau[cs], loads[cs])
+        def one(wc, t, f):
+            sc = setup_at(setup, per, wc)
+            model = sc.model if s is None else sc.model.estimating("point", s)
+            return model.predict(sc.tension_scale * t, f)
+
+        pred = jax.vmap(one)(w[cs], tau[cs], loads[cs])
         values = values.at[cs].set(pred.value)
         group = first_failure(pred.result)
         status = RESULTS.where(group != RESULTS.successful, group, status)
@@ -352,9 +409,11 @@ def _calibrate(problem: _Problem, x0, max_steps: int, rtol: float, atol: float, 
     A = sol.state.f_info.jac.as_matrix()
     r, h_out, status = problem.residuals(x)
     p = x[0].shape[0]
+    C, q = x[2].shape
     info = symmetrize(A.T @ A)
     cov = symmetrize(jnp.linalg.inv(info))
-    # The data's information on u, the actuation marginalised, prior-whitened.
+    # The data's information on u, the actuation and the nuisance (with its prior)
+    # marginalised, prior-whitened.
     A_d = A[p:]
     I_d = A_d.T @ A_d
     I_uu, I_ut, I_tt = I_d[:p, :p], I_d[:p, p:], I_d[p:, p:]
@@ -369,7 +428,6 @@ def _calibrate(problem: _Problem, x0, max_steps: int, rtol: float, atol: float, 
     residuals, is_pos = _residual_table(space, res, problem.outputs)
     sq = jnp.where(is_pos[None] & ~jnp.isnan(residuals), residuals, 0.0) ** 2
     cnt = (is_pos[None] & ~jnp.isnan(residuals)).astype(float)
-    C = x[1].shape[0]
     per_sq = jax.ops.segment_sum(jnp.sum(sq, axis=1), problem.index, C)
     per_cnt = jax.ops.segment_sum(jnp.sum(cnt, axis=1), problem.index, C)
     config_rmse = jnp.sqrt(per_sq / jnp.maximum(per_cnt, 1))
@@ -379,10 +437,14 @@ def _calibrate(problem: _Problem, x0, max_steps: int, rtol: float, atol: float, 
     result = RESULTS.where(solve_result != RESULTS.successful, solve_result,
                            RESULTS.where(converged, RESULTS.successful, RESULTS.calibration_failed))
     result = with_finite_check(result, x[0], cov)
-    chi2 = jnp.sum(r[p:] ** 2)
+    chi2 = jnp.sum(r[p + C * q:] ** 2)
+    # ravel order: u, τ (C n), w (C q)
+    w_sigma = jnp.sqrt(jnp.diag(cov)[flat.shape[0] - C * q:]).reshape(C, q)
+    nuisance_names = tuple(n for pc in problem.per_configuration for n in pc.names(model))
     return Calibration(problem.setup_at(x[0]), problem.setup, problem.parameters, _names(problem), x[0], cov[:p, :p],
                        problem.prior_mean(), S, x[1], residuals, config_rmse, rmse, lam, V, lam >= threshold,
-                       chi2, sol.stats["num_steps"], result)
+                       chi2, sol.stats["num_steps"], result, problem.per_configuration, nuisance_names, x[2],
+                       w_sigma)
 
 
 def _names(problem):

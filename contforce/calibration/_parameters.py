@@ -44,14 +44,20 @@ class Setup(eqx.Module):
     - `frame_rotation` (D, D) and `frame_translation` (D,): the sensor frame, the
         rigid transform from the sensor's coordinates to the base's,
         $p_\text{base} = R\,p_\text{sensor} + t$ (D = 3, or 2 for a planar model).
+    - `load_transmission`: the share of a logged known load that reaches the robot
+        (a weight hung over a pulley: the log gives m g along the measured direction,
+        the pulley's friction keeps part of it); default 1. Only calibration data's
+        known loads are scaled by it.
     """
 
     model: AbstractForceModel
     tension_scale: Float[Array, " n"]
     frame_rotation: Float[Array, "D D"]
     frame_translation: Float[Array, " D"]
+    load_transmission: Float[Array, ""]
 
-    def __init__(self, model, tension_scale=None, frame_rotation=None, frame_translation=None):
+    def __init__(self, model, tension_scale=None, frame_rotation=None, frame_translation=None,
+                 load_transmission=1.0):
         D = frame_dim(model)
         self.model = model
         n = model.num_actuators
@@ -59,6 +65,7 @@ class Setup(eqx.Module):
         self.frame_rotation = jnp.eye(D) if frame_rotation is None else jnp.asarray(frame_rotation, dtype=float)
         self.frame_translation = (jnp.zeros(D) if frame_translation is None
                                   else jnp.asarray(frame_translation, dtype=float))
+        self.load_transmission = jnp.asarray(load_transmission, dtype=float)
 
     def to_sensor(self, value: Float[Array, " size"]) -> Float[Array, " size"]:
         """A model output (base frame) in the sensor's coordinates: every Euclidean
@@ -279,6 +286,23 @@ class TensionScale(_LogScale):
         s = jnp.exp(u[0])
         scale = setup.tension_scale * s if self.tendon is None else setup.tension_scale.at[self.tendon].multiply(s)
         return eqx.tree_at(lambda st: st.tension_scale, setup, scale)
+
+
+class LoadTransmission(_LogScale):
+    """The share s of a calibration log's known loads that reaches the robot (the
+    setup's `load_transmission`: a weight over a pulley, logged as m g along the
+    measured direction): log s ~ N(log `mean`, `sigma`²). Identifiable only from
+    loaded configurations."""
+
+    def __init__(self, sigma: float, *, mean: float = 1.0):
+        _check_scale("LoadTransmission", sigma, mean)
+        self.sigma, self.mean = float(sigma), float(mean)
+
+    def names(self, model):
+        return ("load_transmission",)
+
+    def apply(self, setup, u):
+        return eqx.tree_at(lambda st: st.load_transmission, setup, setup.load_transmission * jnp.exp(u[0]))
 
 
 def _routing(model, tendon, who):

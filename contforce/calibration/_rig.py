@@ -101,3 +101,40 @@ def _across(g):
     a = jnp.cross(g, e)
     a = a / jnp.linalg.norm(a)
     return a, jnp.cross(g, a)
+
+
+class Precurvature(AbstractParameter):
+    r"""The backbone's residual curvature (the robot's `precurvature` $u^*$, body
+    frame, 1/m) shifted by δ: $u^* = u^*_0 + \delta$, δ ~ N(0, `sigma`²) on the two
+    bending components and, with `twist_sigma`, N(0, `twist_sigma`²) on the twist
+    (a third coordinate). For the spatial robot."""
+
+    sigma: float = eqx.field(static=True)
+    twist_sigma: float | None = eqx.field(static=True)
+
+    def __init__(self, sigma: float, *, twist_sigma: float | None = None):
+        _positive_sigma("Precurvature", sigma)
+        if twist_sigma is not None:
+            _positive_sigma("Precurvature (twist_sigma)", twist_sigma)
+        self.sigma = float(sigma)
+        self.twist_sigma = None if twist_sigma is None else float(twist_sigma)
+
+    def dim(self, model):
+        return 2 if self.twist_sigma is None else 3
+
+    def names(self, model):
+        return ("precurvature_x", "precurvature_y", "precurvature_z")[:self.dim(model)]
+
+    def prior_mean(self, setup):
+        return jnp.zeros(self.dim(setup.model))
+
+    def prior_sigma(self, model):
+        return jnp.asarray([self.sigma, self.sigma] + ([] if self.twist_sigma is None else [self.twist_sigma]))
+
+    def check(self, model):
+        if getattr(model, "precurvature", None) is None:
+            raise ValueError(f"Precurvature: the {type(model).__name__} has no precurvature (the spatial robot has)")
+
+    def apply(self, setup, u):
+        delta = jnp.concatenate([u, jnp.zeros(3 - u.shape[0], u.dtype)])
+        return eqx.tree_at(lambda st: st.model.precurvature, setup, setup.model.precurvature + delta)

@@ -45,12 +45,13 @@ class RodData(eqx.Module):
     K_bt: Array
     K_se_inv: Array
     K_bt_inv: Array
+    u_star: Array  # the precurvature (body frame, 1/m): m_b = K_bt (u − u*)
     routings: tuple
     kirchhoff: bool = eqx.field(static=True)
 
     def strains(self, n_b, m_b):
         e3 = jnp.asarray(_E3, dtype=m_b.dtype)
-        u = self.K_bt_inv @ m_b
+        u = self.u_star + self.K_bt_inv @ m_b
         v = e3 if self.kirchhoff else e3 + self.K_se_inv @ n_b
         return v, u
 
@@ -131,7 +132,7 @@ def _vector_field(sigma, state, args):
     _, R, n_b, m_b = state
     s = s0 + ell * sigma
     e3 = jnp.asarray(_E3, dtype=m_b.dtype)
-    u = mat_vec(rod.K_bt_inv, m_b)
+    u = rod.u_star + mat_vec(rod.K_bt_inv, m_b)
     v = e3 if rod.kirchhoff else e3 + mat_vec(rod.K_se_inv, n_b)
     f_b = mat_t_vec(R, f_world)
     t = _tendon_terms(rod, tensions, active, s, u, v)
@@ -307,9 +308,10 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
 def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loads, pieces):
     r"""The base wrench of the rod's global balance evaluated on
     the shape it takes under the tendons alone, approximated as constant curvature on
-    each piece, $u = K_{bt}^{-1}\sum_{\text{active}} \tau_i\, e_3 \times r_i$ (exact for
-    straight tendons; for other routings $r_i$ at the piece's start). Exact for
-    straight tendons without external load, first order in the load otherwise."""
+    each piece, $u = u^* + K_{bt}^{-1}\sum_{\text{active}} \tau_i\, e_3 \times r_i$ (exact
+    for straight tendons; for other routings $r_i$ at the piece's start). Exact for
+    straight tendons without external load or precurvature, first order in the load
+    otherwise."""
     dtype = tensions.dtype
     e3 = jnp.asarray(_E3, dtype=dtype)
     with standard_promotion():
@@ -333,7 +335,7 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
         for i in piece.active:
             r = rod.routings[i](s0)[0]
             m_b = m_b + piece_tensions[i] * cross(e3, r)
-        u = rod.K_bt_inv @ m_b
+        u = rod.u_star + rod.K_bt_inv @ m_b
         twist = jnp.concatenate([e3, u])
         with standard_promotion():
             p_start = T.translation()

@@ -5,13 +5,16 @@
     [calibration]  the noise of one row (the model's sensor σ keys), load_frame,
                    threshold, max_steps, and [[calibration.parameters]] tables:
                    { kind = "stiffness_scale", sigma = 0.5 }, { kind = "tendon_angle",
-                   tendon = 1, sigma_deg = 30 }, { kind = "sensor_frame" }, …
+                   tendon = 1, sigma_deg = 30 }, { kind = "sensor_frame" }, …, and
+                   optionally [[calibration.per_configuration]] tables (the same
+                   kinds but the sensor frame): each configuration its own value
 
 Writes to DIR: `robot.toml` (the calibrated `[robot]` table, usable as it is by
 `sweep`, `estimate` and `sensors`), `setup.toml` (the tension scales and the sensor
 frame, for `contforce estimate --setup`), `parameters.csv` (each parameter's prior,
 value and σ), `correlation.csv`, `calibration.json` (convergence, residuals, the
-identifiability report), `residuals.csv`, `backbones.png` and `residuals.png`.
+identifiability report), `residuals.csv`, `backbones.png` and `residuals.png`; with
+per-configuration parameters `nuisance.csv` (each configuration's value and σ).
 """
 
 from __future__ import annotations
@@ -38,6 +41,10 @@ CALIBRATION_KEYS = {
                                "along it (prior-whitened) is below this")),
     "max_steps": (int, 100, "Levenberg–Marquardt steps at most"),
     "parameters": (list, None, "[[calibration.parameters]] tables, each with a kind: " + ", ".join(PARAMETER_KEYS)),
+    "per_configuration": (list, None, ("[[calibration.per_configuration]] tables (the kinds of "
+                                       "[[calibration.parameters]] but sensor_frame): a nuisance with its own value "
+                                       "in every configuration under the table's prior, e.g. a tension scale per day "
+                                       "with a tight sigma")),
 }
 
 
@@ -47,6 +54,7 @@ class CalibrationConfig:
     keys: dict  # the [calibration] keys, defaults filled
     sensor: dict  # the model's sensor σ keys
     parameters: list  # the validated parameter tables
+    per_configuration: list = dataclasses.field(default_factory=list)  # the validated nuisance tables
 
 
 def parse_calibration_config(text: str | None, source: str = "config") -> CalibrationConfig:
@@ -60,7 +68,7 @@ def parse_calibration_config(text: str | None, source: str = "config") -> Calibr
     reject_unknown("calibration", cal, {*CALIBRATION_KEYS, *entry.sensor_keys})
     keys = {}
     for k, (kind, default, _) in CALIBRATION_KEYS.items():
-        if k == "parameters":
+        if k in ("parameters", "per_configuration"):
             continue
         keys[k] = check_type(f"calibration.{k}", cal.get(k, default), kind)
     if keys["load_frame"] not in ("base", "sensor"):
@@ -75,8 +83,16 @@ def parse_calibration_config(text: str | None, source: str = "config") -> Calibr
     if not isinstance(specs, list) or not specs or not all(isinstance(s, dict) for s in specs):
         raise ConfigError("calibration.parameters must list the parameters to calibrate, e.g. "
                           "[[calibration.parameters]] kind = \"stiffness_scale\" sigma = 0.5")
-    params = parse_parameter_tables("calibration.parameters", specs, build_model(robot))
-    return CalibrationConfig(robot, keys, sensor, params)
+    model = build_model(robot)
+    params = parse_parameter_tables("calibration.parameters", specs, model)
+    per = []
+    if cal.get("per_configuration") is not None:
+        per = parse_parameter_tables("calibration.per_configuration", cal["per_configuration"], model)
+        for i, v in enumerate(per):
+            if v["kind"] == "sensor_frame":
+                raise ConfigError(f"calibration.per_configuration[{i}]: the sensor frame is shared by every "
+                                  "configuration (list it in [[calibration.parameters]])")
+    return CalibrationConfig(robot, keys, sensor, params, per)
 
 
 # --- what is written ---------------------------------------------------------------------------
@@ -106,6 +122,8 @@ def calibrated_robot_table(robot: dict, fit) -> dict:
             out[field] = float(robot[field]) * v
     if "friction_loss" in values:  # one μ for every tendon (the config's friction_loss)
         out["disc_friction"] = float(values["friction_loss"])
+    if any(n.startswith("precurvature") for n in values):
+        out["precurvature"] = [float(x) for x in np.asarray(model.precurvature)]
     if any(n.startswith("gravity_tilt") for n in values):
         out["gravity"] = [float(x) for x in np.asarray(model.gravity)]
     return out
@@ -169,6 +187,13 @@ def write_outputs(out: Path, config: CalibrationConfig, data, fit) -> None:
     atomic_write(out / "correlation.csv", buf.getvalue())
     atomic_write(out / "calibration.json", json.dumps(report(fit, data), indent=2) + "\n")
     _write_residuals(out / "residuals.csv", fit, data)
+    if fit.nuisance_names:
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["config", *(f"{n}{suffix}" for n in fit.nuisance_names for suffix in ("", "_sigma"))])
+        for lab, values in zip(data.labels, fit.nuisance_values()):
+            w.writerow([lab, *(repr(float(x)) for _, v, sig in values for x in (v, sig))])
+        atomic_write(out / "nuisance.csv", buf.getvalue())
     save_figures(out, fit, data)
 
 
@@ -264,13 +289,14 @@ def run(args: argparse.Namespace) -> int:
     out = check_out_dir(args.out)
     Q = np.diag(np.square(entry.sensor_sigmas(config.sensor, model)))
     params = [parameter(v, model) for v in config.parameters]
+    per = [parameter(v, model) for v in config.per_configuration]
     try:
         data.check(model, "contforce calibrate")
     except ValueError as error:
         raise ConfigError(str(error)) from None
     print(f"contforce: calibrating {len(params)} parameters of the {entry.name} robot (compiling the first time: "
           "about a minute)", file=sys.stderr)
-    fit = cal.calibrate(model, data, params, Q, max_steps=config.keys["max_steps"],
+    fit = cal.calibrate(model, data, params, Q, per_configuration=per, max_steps=config.keys["max_steps"],
                         threshold=config.keys["threshold"])
     write_outputs(out, config, data, fit)
     print_summary(fit, data)

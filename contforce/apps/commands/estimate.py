@@ -163,13 +163,14 @@ class EstimateConfig:
     case: Case  # the filter and noise keys (scenario unused)
     source: str
     uncertainty: tuple[dict, ...] = ()  # the [[uncertainty.parameters]] tables
+    static: dict | None = None  # the [static] table (`--static`), defaults filled
 
 
 def parse_estimate_config(text: str | None, *, source: str = "config", filter: str | None = None) -> EstimateConfig:
     """Parse `[robot]` and `[estimate]` (the filter and noise keys of a sweep case; no
     grids) for `contforce estimate`; `filter` overrides `[estimate] filter`."""
     raw = parse_toml(text, source)
-    reject_unknown("", raw, {"robot", "estimate", "uncertainty"})
+    reject_unknown("", raw, {"robot", "estimate", "uncertainty", "static"})
     robot = parse_robot(table("robot", raw.get("robot", {})))
     model = build_model(robot)
     keys = case_keys(robot)
@@ -189,7 +190,9 @@ def parse_estimate_config(text: str | None, *, source: str = "config", filter: s
     case = resolve_case("estimate", params, mats, {}, robot, model)
     uncertainty = parse_uncertainty(raw.get("uncertainty"), model, truth=False)
     check_treatment("estimate", params, uncertainty)
-    return EstimateConfig(robot, case, text or "", uncertainty)
+    from ._static_estimate import parse_static_table
+
+    return EstimateConfig(robot, case, text or "", uncertainty, parse_static_table(raw.get("static"), model))
 
 
 def plot_estimates(path: Path, t, F_mean, F_cov, title: str) -> None:
@@ -227,6 +230,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      "filter in the config, else paper)")
     p.add_argument("--config", default=None, metavar="CONFIG.toml",
                      help="[robot] and [estimate] tables: the robot and the filter's noise keys")
+    p.add_argument("--static", action="store_true",
+                     help="LOG.csv is a static log (the format of contforce calibrate): one load estimate per "
+                     "configuration (its batch MAP; where it acts: [static] candidates, else the log's load_s), "
+                     "checked against the log's known load if it gives one")
     p.add_argument("--setup", default=None, metavar="SETUP.toml",
                      help="a calibration's setup.toml (contforce calibrate): the log's tensions are scaled and its "
                      "poses are in that sensor frame; the force is estimated in the robot's base frame")
@@ -242,6 +249,8 @@ def run(args: argparse.Namespace) -> int:
     config = parse_estimate_config(read_text(args.config), source=args.config or "", filter=args.filter)
     robot = build_model(config.robot)
     model = robot if args.setup is None else read_setup(args.setup, robot)
+    if getattr(args, "static", False):
+        return _run_static(args, config, robot, model)
     columns = log_columns(model)
     t, z, extra = read_log(args.log, columns, robot.measurement_space)
     entry = model_entry(config.robot.get("model", "planar"))
@@ -285,3 +294,32 @@ def run(args: argparse.Namespace) -> int:
         print(f"  the parameters' estimated change from their prior mean: {final}")
     print(f"contforce: wrote {out}/estimates.csv and {out}/estimates.png")
     return 0
+
+
+def _run_static(args, config: EstimateConfig, robot, model) -> int:
+    """`contforce estimate --static`."""
+    import json
+
+    from .. import atomic_write, check_out_dir, sensor_covariance
+    from .._static_log import read_static_log
+    from ._static_estimate import print_static_summary, static_estimates, write_static_estimates
+
+    if config.uncertainty:
+        raise ConfigError("contforce estimate --static: [uncertainty] is for the filters; a static estimate uses "
+                          "the (calibrated) robot as it is")
+    entry = model_entry(config.robot.get("model", "planar"))
+    limits = entry.log_limits(robot) if entry.log_limits is not None else None
+    data, extra = read_static_log(args.log, robot, limits=limits)
+    if extra:
+        print(f"contforce: note: not using column(s) {', '.join(extra)} of {args.log}", file=sys.stderr)
+    out = check_out_dir(args.out)
+    Q = sensor_covariance(config.robot, config.case.params, config.case.sensor_covariance, robot)
+    rows = static_estimates(model, robot, data, Q, config.static)
+    out.mkdir(parents=True, exist_ok=True)
+    write_static_estimates(out / "static_estimates.csv", rows, robot.load_names)
+    atomic_write(out / "config.json", json.dumps(
+        {"log": str(args.log), "robot": config.robot, "estimate": config.case.params, "static": config.static},
+        indent=2) + "\n")
+    print_static_summary(rows, robot.load_names)
+    print(f"contforce: wrote {out}/static_estimates.csv")
+    return 0 if all(r["ok"] for r in rows) else 1

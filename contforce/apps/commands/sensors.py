@@ -4,14 +4,19 @@
     [sensors] the keys of `study_keys(robot)` below (every one documented in the
               README): named by the model's entry (its actuator key, its sensor σ
               keys, its `study` defaults), so a new model needs no code here
+    [uncertainty] optional: the robot's uncertain parameters (the
+              `[[uncertainty.parameters]]` tables of `contforce sweep`), for the
+              bound with them unknown under their priors
 
 Writes to DIR: `sensitivities.csv` (which sensor improvement buys most: the bound's
 gradient and elasticity for every sensor, and a filter's Monte Carlo RMSE gradient
 through the filter and the solver), `bound_map.csv` (worst/best-direction force σ,
 the least observable direction and the required pose accuracy over a grid of
 two actuators),
-`allocation.csv` (the optimal split of the sensor budget), `directions.csv`, the
-resolved `config.json` and plots of each.
+`allocation.csv` (the optimal split of the sensor budget), `directions.csv`, with
+`[uncertainty]` `nuisance.csv` (the bound with the parameters unknown: what each
+parameter's uncertainty costs and which prior σ to shrink first), the resolved
+`config.json` and plots of each.
 """
 
 from __future__ import annotations
@@ -27,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import (
-    FILTERS, ConfigError, atomic_write, build_model, check_out_dir, check_type, model_entry, parse_robot,
-    parse_toml, reject_unknown, table)
+    FILTERS, ConfigError, atomic_write, build_model, check_out_dir, check_type, model_entry, parameter, parse_robot,
+    parse_toml, parse_uncertainty, reject_unknown, table)
 
 # Units of the config keys, by the suffix of their names: SI per config unit.
 UNITS = {"mm": 1e-3, "deg": math.pi / 180, "mNm": 1e-3, "mN": 1e-3, "N": 1.0, "Nm": 1.0}
@@ -86,7 +91,7 @@ def sensor_layout(robot: dict, model) -> list[str]:
 
 def parse_sensor_config(text: str | None, source: str = "config") -> dict:
     raw = parse_toml(text, source)
-    reject_unknown("", raw, {"robot", "sensors"})
+    reject_unknown("", raw, {"robot", "sensors", "uncertainty"})
     robot = parse_robot(table("robot", raw.get("robot", {})))
     entry = model_entry(robot.get("model", "planar"))
     if entry.sensor_sigmas is None or not entry.study:
@@ -146,7 +151,8 @@ def parse_sensor_config(text: str | None, source: str = "config") -> dict:
     if cfg["mc_scenario"] not in entry.scenarios:
         raise ConfigError(f"sensors.mc_scenario must be one of {', '.join(entry.scenarios)}, "
                           f"got {cfg['mc_scenario']!r}")
-    return {"robot": robot, "sensors": cfg}
+    uncertainty = parse_uncertainty(raw.get("uncertainty"), model, truth=False)
+    return {"robot": robot, "sensors": cfg, **({"uncertainty": {"parameters": list(uncertainty)}} if uncertainty else {})}
 
 
 def _csv(path: Path, header, rows) -> None:
@@ -177,6 +183,7 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
     _write_sensitivities(out, st, dirs, rows)
     rmap = _write_map(out, st, grid)
     alloc, alloc_rows = _write_allocation(out, st, grid)
+    nuisance = _write_nuisance(out, st, config) if "uncertainty" in config else None
     atomic_write(out / "config.json", json.dumps(config, indent=2) + "\n")
     s, act_names = st.s, st.robot.actuator_names
     labels = [f"{act_names[grid.ia]} ({st.a_unit})", f"{act_names[grid.ib]} ({st.a_unit})", 1 / st.a_si]
@@ -184,9 +191,10 @@ def run_sensor_study(config: dict, out: str | Path, echo=print) -> dict:
 
     _plots(out, st.robot, st.tau, st.F, dirs, rows, (grid.t1, grid.t2), labels, grid.bmap, rmap, alloc_rows, alloc,
            s, st.pose_keys, st.entry.study.get("draw"))
-    _summary(echo, st, dirs, sens, req, rmap, alloc, grid.failed)
+    _summary(echo, st, dirs, sens, req, rmap, alloc, grid.failed, nuisance)
     return dict(worst=float(sens.worst_sigma), sensitivities=rows, required=req, mc_value=mc_value,
-                allocation=alloc, map=grid.bmap, rmap=rmap, grid=(grid.t1, grid.t2), failed_grid=grid.failed)
+                allocation=alloc, map=grid.bmap, rmap=rmap, grid=(grid.t1, grid.t2), failed_grid=grid.failed,
+                nuisance=nuisance)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -376,7 +384,48 @@ def _write_allocation(out, st: _Study, grid: _Grid):
     return alloc, rows
 
 
-def _summary(echo, st: _Study, dirs, sens, req, rmap, alloc, failed_grid: int) -> None:
+NUISANCE_HEADER = ["parameter", "coordinate", "prior_sigma", "worst_force_sigma_mN", "rms_force_sigma_mN",
+                   "cost_rms_mN", "d_rms_mN_per_prior_sigma", "rms_elasticity"]
+
+
+def _write_nuisance(out, st: _Study, config):
+    """nuisance.csv: the load's bound with the `[uncertainty]` parameters known, all
+    unknown under their priors, and each alone unknown (`cf.calibration.force_crlb`
+    at the configuration, the study's N measurements sharing the parameters), with the
+    all-unknown RMS bound's gradient in each prior σ and its elasticity σ/RMS ∂RMS/∂σ
+    (the largest: the prior to shrink first). Returns the `ParameterBound`."""
+    import jax.numpy as jnp
+
+    from contforce import calibration as cal
+    from contforce.core import RESULTS
+
+    robot = st.robot
+    params = [parameter(v, robot) for v in config["uncertainty"]["parameters"]]
+    b = cal.force_crlb(cal.Setup(robot), params, st.tau, st.F, jnp.diag(jnp.asarray(st.sig1) ** 2),
+                       num_measurements=st.N)
+    if b.result != RESULTS.successful:
+        raise ConfigError(f"sensors.{st.pre}_{st.a_unit}: the bound with the [uncertainty] parameters failed there "
+                          f"({b.result})")
+
+    def sigmas(B):
+        B = np.asarray(B)
+        return math.sqrt(max(np.linalg.eigvalsh(B)[-1], 0.0)) * 1e3, math.sqrt(max(np.trace(B), 0.0)) * 1e3
+
+    rms_all = sigmas(b.unknown)[1]
+    rows = [["known", "", "", *sigmas(b.known), 0.0, "", ""],
+            ["all unknown", "", "", *sigmas(b.unknown), rms_all - sigmas(b.known)[1], "", ""]]
+    k = 0
+    for i, p in enumerate(params):
+        worst, rms = sigmas(b.each[i])
+        for name, sigma in zip(p.names(robot), np.asarray(p.prior_sigma(robot))):
+            g = float(b.sigma_gradient[k]) * 1e3
+            rows.append([b.names[i], name, float(sigma), worst, rms, float(b.cost[i]) * 1e3, g, g * sigma / rms_all])
+            k += 1
+    _csv(out / "nuisance.csv", NUISANCE_HEADER, rows)
+    return b, rows
+
+
+def _summary(echo, st: _Study, dirs, sens, req, rmap, alloc, failed_grid: int, nuisance=None) -> None:
     import optimistix as optx
 
     s, pre, a_unit = st.s, st.pre, st.a_unit
@@ -403,6 +452,14 @@ def _summary(echo, st: _Study, dirs, sens, req, rmap, alloc, failed_grid: int) -
          f"against {float(alloc.baseline) * 1e3:.2f} mN for the given sensors, same cost "
          f"({'converged' if alloc.result == optx.RESULTS.successful else 'NOT converged'}, "
          f"{int(alloc.num_steps)} BFGS steps)")
+    if nuisance is not None:
+        _, rows = nuisance
+        known, everything, each = rows[0], rows[1], rows[2:]
+        costly = max(each, key=lambda r: r[5])
+        first = max(each, key=lambda r: r[7])
+        echo(f"  with the [uncertainty] parameters unknown: worst force sigma {everything[3]:.2f} mN (known: "
+             f"{known[3]:.2f} mN); costliest alone: {costly[0]} (+{costly[5]:.2f} mN RMS); shrink first: the prior "
+             f"of {first[1]} (elasticity {first[7]:.2f})")
 
 
 def _display_unit(key: str) -> tuple[str, float]:
@@ -430,6 +487,6 @@ def run(args: argparse.Namespace) -> int:
 
     config = parse_sensor_config(read_text(args.config), source=args.config or "")
     run_sensor_study(config, args.out)
-    print(f"contforce: wrote {args.out}/ (sensitivities.csv, bound_map.csv, allocation.csv, "
-          "directions.csv and plots)")
+    print(f"contforce: wrote {args.out}/ (sensitivities.csv, bound_map.csv, allocation.csv, directions.csv"
+          f"{', nuisance.csv' if 'uncertainty' in config else ''} and plots)")
     return 0

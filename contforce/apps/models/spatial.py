@@ -138,6 +138,8 @@ def spatial_entry() -> ModelEntry:
         "density": (float, "the rod's density (kg/m³), for its weight"),
         "gravity": (list, "gravity (m/s², world [x, y, z])"),
         "distributed_force": (list, "a further uniform load (N/m, world)"),
+        "precurvature": (list, "the backbone's residual curvature and twist where unloaded (1/m, body frame "
+                         "[u_x, u_y, u_z]); default straight"),
         "discs": (list, "the spacer discs' arc lengths (m), where tendons lose tension to friction and the discs' "
                   "weight acts; default none"),
         "disc_friction": (float, "friction at each disc: a tendon keeps e^(-disc_friction) of its tension past it "
