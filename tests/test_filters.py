@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import contforce as cf
-from helpers import DEVICE_BATCH, BentModel, PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, exact_kalman
+from helpers import (DEVICE_BATCH, BentModel, PAPER_Q as Q, PAPER_ROBOT as ROBOT, PAPER_TAU as TAU, central_difference,
+                     exact_kalman)
 
 W_TAU = np.eye(2) * (0.5e-3) ** 2
 W_F = np.eye(2) * (2e-3) ** 2
@@ -324,7 +325,8 @@ def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
     """On the nonlinear robot, after a force jump the prior does not expect: the
     iterated EKF's step lands on the minimiser of the step's MAP cost, found
     independently by SciPy's least squares (finite-difference Jacobian) on the whitened
-    residuals from the prior; the EKF (one iteration) does not."""
+    residuals from the prior; the EKF (one linearisation at the prior, written out in
+    NumPy with central-difference Jacobians) does not."""
     from scipy.optimize import least_squares
 
     from contforce.estimation import GaussianState
@@ -336,10 +338,14 @@ def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
     z = jnp.concatenate([ROBOT.tip_pose(tau_t, F_t), tau_t]) + jnp.array([3e-4, -2e-4, 0.005, 1e-4, -1e-4])
     new, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=4).step(ROBOT, state, z)
     damped, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=4, line_search=True).step(ROBOT, state, z)
-    ekf, _ = cf.IteratedEKF(Q, W_TAU, W_F, iterations=1).step(ROBOT, state, z)
+    P_prior = np.asarray(P) + np.diag([*np.diag(W_TAU), *np.diag(W_F)])
     Lq = np.linalg.cholesky(np.linalg.inv(Q)).T  # r @ Qi @ r = |Lq r|^2
-    Lp = np.linalg.cholesky(np.linalg.inv(np.asarray(P) + np.diag([*np.diag(W_TAU), *np.diag(W_F)]))).T
+    Lp = np.linalg.cholesky(np.linalg.inv(P_prior)).T
     tip = jax.jit(lambda t, f: cf.tip_pose(ROBOT, t, f))
+    h = lambda v: np.concatenate([np.asarray(tip(jnp.asarray(v[:2]), jnp.asarray(v[2:]))), v[:2]])  # noqa: E731
+    H = central_difference(h, np.asarray(x), [1e-7, 1e-7, 1e-6, 1e-6])
+    K = P_prior @ H.T @ np.linalg.inv(H @ P_prior @ H.T + np.asarray(Q))
+    ekf_x = np.asarray(x) + K @ (np.asarray(z) - h(np.asarray(x)))
 
     def residuals(v):
         r = np.asarray(z) - np.concatenate([np.asarray(tip(jnp.asarray(v[:2]), jnp.asarray(v[2:]))), v[:2]])
@@ -353,8 +359,8 @@ def test_iterated_ekf_step_reaches_the_map_of_the_nonlinear_step():
                         xtol=1e-15, ftol=1e-15, gtol=1e-15).x * scale
     for it in (new, damped):
         assert np.all(np.abs(np.asarray(it.x) - ref) <= [1e-9, 1e-9, 1e-7, 1e-7]), (np.asarray(it.x), ref)
-    assert cost(np.asarray(new.x)) < cost(np.asarray(ekf.x))
-    assert np.max(np.abs(np.asarray(ekf.x) - ref)[2:]) > 1e-5
+    assert cost(np.asarray(new.x)) < cost(ekf_x)
+    assert np.max(np.abs(ekf_x - ref)[2:]) > 1e-5
 
 
 class _CountingModel(cf.LinearForceModel):
