@@ -95,6 +95,43 @@ def test_considering_the_parameters_is_the_schmidt_kalman_filter(name):
         np.testing.assert_allclose(np.asarray(steps.F_cov[t, 2:, 2:]), np.diag(BIAS_SIGMA**2), rtol=1e-12)
 
 
+def test_a_sliding_window_considering_the_parameters_is_the_consider_batch():
+    """The sliding window considering the bias (`ConsiderParameters` on a
+    `SlidingWindowMAP`), on the linear model: at every step its estimate is the batch
+    MAP of the window's measurements with the bias at its mean, and its covariance the
+    consider covariance of that linear estimator x = M z, the posterior's plus
+    M H_u Σ_u H_uᵀ Mᵀ, written out in NumPy; the bias keeps its mean and covariance."""
+    linear, model = _models()
+    K, T = 5, 8
+    zs = _measurements(linear, T=T)
+    filt = cal.ConsiderParameters().filter(cf.SlidingWindowMAP(Q, window=K, P_F0=P_F0, iterations=2), model)
+    steps = cf.run_filter(filt, model, jnp.asarray(zs))
+    p0, J, C = (np.asarray(a) for a in (linear.p0, linear.J, linear.C))
+    for t in range(T):
+        rows = zs[max(0, t - K + 1):t + 1]
+        N = len(rows)
+        # unknowns x = [τ_1 … τ_N, F]; each row z = [p0 + J τ_i + C F + u; τ_i] + v
+        H = np.zeros((5 * N, 2 * N + 2))
+        H_u = np.zeros((5 * N, 3))
+        for i in range(N):
+            H[5 * i:5 * i + 3, 2 * i:2 * i + 2], H[5 * i:5 * i + 3, -2:] = J, C
+            H[5 * i + 3:5 * i + 5, 2 * i:2 * i + 2] = np.eye(2)
+            H_u[5 * i:5 * i + 3] = np.eye(3)
+        W = np.kron(np.eye(N), np.linalg.inv(Q))
+        prior = np.zeros((2 * N + 2, 2 * N + 2))
+        prior[-2:, -2:] = np.linalg.inv(P_F0)
+        info = H.T @ W @ H + prior
+        M = np.linalg.solve(info, H.T @ W)  # the estimator: x = M (z − h0) (F's prior mean 0)
+        h0 = np.concatenate([np.r_[p0, 0.0, 0.0]] * N)
+        x = M @ (rows.reshape(-1) - h0)
+        # the error's covariance: the posterior's (noise and prior) and the bias's through M
+        cov = np.linalg.inv(info) + M @ H_u @ np.diag(BIAS_SIGMA**2) @ H_u.T @ M.T
+        np.testing.assert_allclose(np.asarray(steps.F_mean[t, :2]), x[-2:], rtol=1e-7, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(steps.F_cov[t, :2, :2]), cov[-2:, -2:], rtol=1e-6, atol=1e-15)
+        np.testing.assert_array_equal(np.asarray(steps.F_mean[t, 2:]), 0.0)
+        np.testing.assert_allclose(np.asarray(steps.F_cov[t, 2:, 2:]), np.diag(BIAS_SIGMA**2), rtol=1e-12)
+
+
 def test_a_mismatch_monte_carlo_reports_the_scenarios_load():
     """The truth simulates, the filter's model filters, and only the scenario's d
     components come back; trial i is the filter on trial i's measurements of the
@@ -124,7 +161,7 @@ def test_bad_uncertain_models_and_treatments_are_refused():
     with pytest.raises(ValueError, match="at least one"):
         cal.UncertainModel(linear, [])
     with pytest.raises(TypeError, match="cannot consider"):
-        cal.ConsiderParameters().filter(cf.SlidingWindowMAP(Q, window=4), model)
+        cal.ConsiderParameters().filter(cf.AdaptiveWindowMAP(Q, max_window=4), model)
     with pytest.raises(TypeError, match="needs an UncertainModel"):
         cal.EstimateParameters().filter(FILTERS["ekf"](), linear)
     with pytest.raises(ValueError, match="random_walk"):
@@ -165,7 +202,7 @@ parameters = "consider"
 
 
 @pytest.mark.parametrize("extra, message", [
-    ("[[case]]\nname = 'w'\nfilter = 'window'\nparameters = 'consider'\n", "needs a recursive filter"),
+    ("[[case]]\nname = 'w'\nfilter = 'adaptive'\nparameters = 'consider'\n", "needs a recursive filter"),
     ("[[case]]\nname = 'w'\nparameters = 'guess'\n", "parameters must be one of nominal, estimate, consider"),
     ("[[case]]\nname = 'w'\nparameters = 'estimate'\nparameter_walk = -1.0\n", "parameter_walk"),
 ])

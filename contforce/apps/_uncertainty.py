@@ -13,7 +13,7 @@ from ._parameters import parameter, parse_parameter_tables, truth_coordinates
 #: The case key's values.
 TREATMENTS = ("nominal", "estimate", "consider")
 #: The filters that can consider parameters (the recursive ones).
-CONSIDERING = ("recursive", "iterated", "unscented")
+CONSIDERING = ("recursive", "iterated", "unscented", "window")
 
 UNCERTAINTY_KEYS = {
     "parameters": (list, None, "[[uncertainty.parameters]] tables, each with a kind (those of "
@@ -24,7 +24,8 @@ UNCERTAINTY_KEYS = {
 CASE_KEYS = {
     "parameters": (str, "nominal", "what the filter does with the [uncertainty] parameters: nominal (ignores "
                    "them: the model at their prior mean), estimate (estimates them with the load), consider "
-                   "(recursive, iterated, unscented: the Schmidt–Kalman filter carries their uncertainty)"),
+                   "(recursive, iterated, unscented, window: the Schmidt–Kalman filter, or its batch form, "
+                   "carries their uncertainty)"),
     "parameter_walk": (float, 0.0, "with parameters = estimate: the parameters' random walk σ per step (in their "
                        "coordinates: relative for a scale, rad for an angle); 0 = constant"),
 }

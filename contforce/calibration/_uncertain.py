@@ -9,8 +9,9 @@ $[C\ \ J_u]$ on $x$. Every filter runs on it unchanged:
 
 - `EstimateParameters(random_walk)`: the filter estimates δu with the load, from
   the prior $N(0, \Sigma_u)$, constant or a slow random walk (σ per step).
-- `ConsiderParameters()`: the recursive filters (EKF, IEKF, UKF) *consider* δu
-  (the Schmidt–Kalman filter): its mean stays at the prior's and its covariance
+- `ConsiderParameters()`: the recursive filters (EKF, IEKF, UKF) and the sliding
+  window *consider* δu (the Schmidt–Kalman filter, and its batch form in a window):
+  its mean stays at the prior's and its covariance
   $\Sigma_u$ is never reduced, but its cross-covariance with $(\tau, F)$ is
   carried across steps, so the load's covariance holds what the parameters'
   uncertainty costs, with its correlation from step to step (the same δu at every
@@ -20,6 +21,7 @@ $[C\ \ J_u]$ on $x$. Every filter runs on it unchanged:
 from __future__ import annotations
 
 import abc
+import dataclasses
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -195,13 +197,21 @@ class EstimateParameters(AbstractTreatment):
 
 class ConsiderParameters(AbstractTreatment):
     """The recursive filter (`RecursiveEKF`, `IteratedEKF`, `UnscentedKF`) considers
-    the parameters: the Schmidt–Kalman update (see the module docstring)."""
+    the parameters: the Schmidt–Kalman update (see the module docstring); the
+    `SlidingWindowMAP` its batch form, the window's estimate with the parameters at
+    their mean and the consider covariance (see its `consider`)."""
 
     def filter(self, filt, model):
         if not isinstance(model, UncertainModel):
             raise TypeError(f"ConsiderParameters needs an UncertainModel, got {type(model).__name__}")
         if not hasattr(filt, "consider"):
             raise TypeError(f"ConsiderParameters: {type(filt).__name__} cannot consider parameters "
-                            "(the recursive EKF, IEKF and UKF can; any filter can estimate them)")
+                            "(the recursive EKF, IEKF, UKF and the sliding window can; any filter can estimate them)")
         widened = _widen(filt, model, jnp.zeros((model.parameter_dim,) * 2))
+        if "consider" in _static_fields(widened):  # a window filter's static count
+            return dataclasses.replace(widened, consider=model.parameter_dim)
         return eqx.tree_at(lambda f: f.consider, widened, model.parameter_dim)
+
+
+def _static_fields(module) -> set[str]:
+    return {f.name for f in dataclasses.fields(module) if f.metadata.get("static", False)}

@@ -27,9 +27,9 @@ from ._static import (
     compare_models as compare_models,
     static_load_map as static_load_map,
 )
+from ._adaptive import AdaptiveWindowMAP as AdaptiveWindowMAP
 from ._window import (
     AbstractWindowLinearization as AbstractWindowLinearization,
-    AdaptiveWindowMAP as AdaptiveWindowMAP,
     ExactLinearization as ExactLinearization,
     StoredLinearization as StoredLinearization,
     SlidingWindowMAP as SlidingWindowMAP,

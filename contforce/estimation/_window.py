@@ -1,6 +1,7 @@
 r"""Window MAP filters: the force that best explains a window of measurements,
 assuming it constant there (each step's τ_t an unknown, eliminated by its Schur
-complement), with a fixed or a change-point-adaptive window."""
+complement): the sliding window and the pieces the change-point-adaptive one
+(`_adaptive.py`) shares."""
 
 from __future__ import annotations
 
@@ -11,17 +12,14 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from ..core import psd_solve
+from ..core import psd_solve, symmetrize
 from ..core import RESULTS, first_failure, with_finite_check
 from ._base import (
-    DIFF_JITTER,
     AbstractForceFilter,
     FilterStep,
     as_matrix,
     as_vector,
-    chi2_threshold,
     information_inverse,
-    mahalanobis,
     mask,
 )
 
@@ -170,6 +168,15 @@ class SlidingWindowMAP(AbstractForceFilter):
     `linearization` chooses how the window is linearised: `ExactLinearization()`
     (the default) or `StoredLinearization(k)`, the fast variant for a slow robot
     model (the spatial rod); `relinearize=k` is a convenience for the latter.
+
+    `consider` (default 0): the last `consider` components u of the load are
+    *consider* parameters (`cf.calibration.ConsiderParameters`): held at their prior
+    mean, never estimated, their prior covariance $\Sigma_u$ the corresponding block
+    of `P_F0`. With $S$ split into the estimated load's and u's blocks, the estimate
+    solves $S_{FF}$ alone and its covariance is the consider covariance
+    $S_{FF}^{-1} + S_{FF}^{-1} S_{Fu} \Sigma_u S_{uF} S_{FF}^{-1}$ (the same u in
+    every step of the window: its effect on the estimate, not independent noise), with
+    the cross-covariance $-S_{FF}^{-1} S_{Fu}\Sigma_u$ and u's block $\Sigma_u$.
     """
 
     Q: Float[Array, "m m"]
@@ -178,16 +185,21 @@ class SlidingWindowMAP(AbstractForceFilter):
     F0: Float[Array, " d"] | float = 0.0
     iterations: int = eqx.field(static=True, default=2)
     linearization: AbstractWindowLinearization = ExactLinearization()
+    consider: int = eqx.field(static=True, default=0)
 
     def __init__(self, Q, window: int = 50, P_F0=0.2**2, F0=0.0, iterations: int = 2,
-                 relinearize: int | None = None, *, linearization: AbstractWindowLinearization | None = None):
+                 relinearize: int | None = None, *, linearization: AbstractWindowLinearization | None = None,
+                 consider: int = 0):
         self.Q, self.window, self.P_F0, self.F0, self.iterations = Q, window, P_F0, F0, iterations
         self.linearization = _linearization(relinearize, linearization)
+        self.consider = int(consider)
 
     def __check_init__(self):
         if self.window < 1 or self.iterations < 1:
             raise ValueError(
                 f"SlidingWindowMAP: window and iterations must be >= 1, got {self.window}, {self.iterations}")
+        if self.consider < 0:
+            raise ValueError(f"SlidingWindowMAP: consider must be >= 0, got {self.consider}")
         self.linearization.check("SlidingWindowMAP", self.window)
 
     @property
@@ -211,8 +223,10 @@ class SlidingWindowMAP(AbstractForceFilter):
         problem = _problem(model, zs, valid, valid.astype(float), self.Q, as_matrix(self.P_F0, d),
                            as_vector(self.F0, d))
         F, taus, result, _, S, cache = _window_gauss_newton(problem, self.linearization, taus, state.F, cache,
-                                                            self.iterations, update_last=True)
-        cov = information_inverse(S)
+                                                            self.iterations, update_last=True,
+                                                            consider=self.consider)
+        cov = information_inverse(S) if not self.consider else consider_covariance(
+            S, problem.prior_info, as_matrix(self.P_F0, d), self.consider)
         result = with_finite_check(result, F, cov)
         ok = result == RESULTS.successful
         restart = _restart(model, zs, valid, z, as_vector(self.F0, d), cache)
@@ -234,8 +248,24 @@ def _problem(model, zs, valid, w, Q, P_F0, F0) -> _WindowProblem:
     return _WindowProblem(model, zs, valid, w, Q_inv, prior_info, F0)
 
 
+def consider_covariance(S, prior_info, P_F0, c: int):
+    """The covariance of [F; u] when the last `c` load components u are considered
+    (see `SlidingWindowMAP`): `S` the window's information with the prior
+    `prior_info` in it, `P_F0` the prior covariance (its u block Σ_u)."""
+    k = S.shape[0] - c
+    data = S - prior_info  # the measurements' information alone (the prior is block-diagonal)
+    S_FF = S[:k, :k]
+    S_Fu = data[:k, k:]
+    Sigma_u = P_F0[k:, k:]
+    inv = information_inverse(S_FF)
+    gain = inv @ S_Fu  # how the estimate moves with u
+    P_FF = symmetrize(inv + gain @ Sigma_u @ gain.T)
+    P_Fu = -gain @ Sigma_u
+    return jnp.block([[P_FF, P_Fu], [P_Fu.T, Sigma_u]])
+
+
 def _window_gauss_newton(problem: _WindowProblem, linearization: AbstractWindowLinearization, taus, F, cache,
-                         iterations: int, *, update_last: bool):
+                         iterations: int, *, update_last: bool, consider: int = 0):
     """`iterations` Gauss–Newton linearisations of a window's MAP problem (each τ_t
     eliminated by its Schur complement), in one `lax.scan` (one traced linearisation of
     the buffer), linearised as `linearization` says. Every valid step's τ_t follows
@@ -244,15 +274,21 @@ def _window_gauss_newton(problem: _WindowProblem, linearization: AbstractWindowL
 
     Returns `(F, taus, result, terms, S, cache)`: the estimates, the status of the
     model solves and updates (a `RESULTS`), the last linearisation's terms and
-    information S, and the updated cache."""
+    information S, and the updated cache. The last `consider` load components are
+    held (their rows of the update zero, the rest solved on the estimated block)."""
     w_all = problem.valid.astype(float)
+    k = F.shape[0] - consider
 
     def iteration(carry, i):
         F, taus, result, cache = carry
         terms, w_i, cache = linearization.terms(problem, taus, F, cache)
         S = jnp.sum(terms.Lam * w_i[:, None, None], axis=0) + problem.prior_info
         b = jnp.sum(terms.beta * w_i[:, None], axis=0)
-        dF = psd_solve(S, b - problem.prior_info @ (F - problem.F0))
+        rhs = b - problem.prior_info @ (F - problem.F0)
+        if consider:
+            dF = jnp.concatenate([psd_solve(S[:k, :k], rhs[:k]), jnp.zeros(consider, rhs.dtype)])
+        else:
+            dF = psd_solve(S, rhs)
         dtau = terms.g - jnp.einsum("kia,a->ki", terms.G, dF)
         update = (i < iterations - 1) | update_last
         step_result = terms.result
@@ -370,123 +406,3 @@ def _terms(model, A, r, valid, result, Q_inv) -> _WindowTerms:
     Lam = I_FF - jnp.einsum("kia,kib->kab", I_tF, G)
     beta = grad[:, n:] - jnp.einsum("kia,ki->ka", I_tF, g)
     return _WindowTerms(Lam, beta, G, g, first_failure(result, valid))
-
-
-class AdaptiveWindowState(eqx.Module):
-    zs: Float[Array, "K m"]
-    taus: Float[Array, "K n"]
-    valid: Bool[Array, " K"]
-    F: Float[Array, " d"]
-    length: Array  # the window length chosen at the last step
-    cache: LinearizationCache | None = None
-
-
-class AdaptiveWindowMAP(AbstractForceFilter):
-    r"""The window MAP of `SlidingWindowMAP` with the window cut at every step where a
-    change-point test finds the force changed: a force that has been static since
-    the buffer began is estimated from all of it, one that has just changed from the
-    measurements since the change. This is the filter that "knows a force can jump
-    yet stops forgetting once it settles".
-
-    The buffer holds the last `max_window` measurements. Gauss–Newton iterations (as
-    in `SlidingWindowMAP`, each τ_t eliminated by its Schur complement) run over the
-    window chosen at the previous step, grown by the new measurement. At the last
-    linearisation $\bar F$, each buffered step's reduced information $\Lambda_t$
-    and gradient $\beta_t$ give, for every length $h$, the Gauss–Newton estimate
-    from the newest $h$ steps alone (suffix sums, one pass):
-
-    $$S_h = P_{F,0}^{-1} + \sum_{\text{age}(t) < h} \Lambda_t,\qquad
-      \hat F_h = \bar F + S_h^{-1}\Big(\sum_{\text{age}(t) < h}\beta_t
-      - P_{F,0}^{-1}(\bar F - F_0)\Big),\qquad P_h = S_h^{-1}.$$
-
-    For a window of length $w$, the generalised likelihood ratio statistic of "the
-    force changed $h$ steps ago" against "it is constant over the window" is
-
-    $$\Gamma_h = (\hat F_h - \hat F_w)^\top (P_h - P_w)^{-1} (\hat F_h - \hat F_w),$$
-
-    the Mahalanobis distance of the two nested estimates by the covariance of their
-    difference (equivalently, of the two disjoint segments' estimates): χ²₂ if the
-    force did not change. If $\max_{h<w}\Gamma_h$ exceeds `threshold`, the window is
-    cut to the maximising $h$ (the most likely change point) and the test is repeated
-    inside it, `levels` times in all (binary segmentation: a ramp is a run of small
-    changes). The step reports $\hat F_h$ and $P_h$ of the final window. The whole
-    buffer is kept, so a false cut is undone at the next step.
-
-    `threshold` trades detection against false cuts. Its default (None) is
-    `chi2_threshold(d)`, the value a Γ_h of an unchanged d-dimensional load exceeds with
-    probability e⁻⁸ = 3.4·10⁻⁴: 16 for a 2-D force, 18.6 for a 3-D one (at 16 a 3-D
-    force is cut falsely with probability 1.1·10⁻³).
-
-    **Arguments:** `Q`; `max_window` (default 100, the paper's run length);
-    `threshold` (default None: `chi2_threshold(d)`); `levels` (default 3); `P_F0`, `F0` as in
-    `SlidingWindowMAP`; `iterations`, linearisations of the buffer per measurement
-    (default 2: a Gauss–Newton step over the window, then the test);
-    `linearization` (or the convenience `relinearize`) as in `SlidingWindowMAP`.
-    """
-
-    Q: Float[Array, "m m"]
-    max_window: int = eqx.field(static=True, default=100)
-    threshold: float | None = None
-    levels: int = eqx.field(static=True, default=3)
-    P_F0: Float[Array, "d d"] | float = 0.2**2
-    F0: Float[Array, " d"] | float = 0.0
-    iterations: int = eqx.field(static=True, default=2)
-    linearization: AbstractWindowLinearization = ExactLinearization()
-
-    def __init__(self, Q, max_window: int = 100, threshold: float | None = None, levels: int = 3, P_F0=0.2**2, F0=0.0,
-                 iterations: int = 2, relinearize: int | None = None, *,
-                 linearization: AbstractWindowLinearization | None = None):
-        self.Q, self.max_window, self.threshold, self.levels = Q, max_window, threshold, levels
-        self.P_F0, self.F0, self.iterations = P_F0, F0, iterations
-        self.linearization = _linearization(relinearize, linearization)
-
-    def __check_init__(self):
-        if self.max_window < 1 or self.iterations < 1 or self.levels < 0:
-            raise ValueError("AdaptiveWindowMAP: max_window and iterations must be >= 1, levels >= 0")
-        self.linearization.check("AdaptiveWindowMAP", self.max_window)
-
-    @property
-    def relinearize(self) -> int | None:
-        """The stored linearisation's k (None for the exact one)."""
-        return getattr(self.linearization, "relinearize", None)
-
-    def init(self, model, z0):
-        K, n = self.max_window, model.num_actuators
-        return AdaptiveWindowState(jnp.zeros((K, z0.shape[0])), jnp.zeros((K, n)),
-                                   jnp.zeros(K, dtype=bool), as_vector(self.F0, model.load_dim),
-                                   jnp.array(0), self.linearization.empty_cache(model, K))
-
-    def step(self, model, state, z):
-        K, d = self.max_window, model.load_dim
-        P_F0, F0 = as_matrix(self.P_F0, d), as_vector(self.F0, d)
-        zs, taus, valid, cache = _push(model, state, z)
-        age = jnp.arange(K)[::-1]  # 0 for the newest measurement
-        w_all = valid.astype(float)
-        w = (valid & (age <= state.length)).astype(float)  # last step's window, grown by one
-        problem = _problem(model, zs, valid, w, self.Q, P_F0, F0)
-        prior_info = problem.prior_info
-        F, taus, result, terms, _, cache = _window_gauss_newton(problem, self.linearization, taus, state.F, cache,
-                                                                self.iterations, update_last=False)
-        # Every window's estimate, h = 1…K (clipped to the steps seen so far).
-        lengths = jnp.minimum(jnp.arange(1, K + 1), jnp.sum(valid))
-        Lam_suffix = jnp.cumsum(terms.Lam[::-1] * w_all[::-1, None, None], axis=0)[lengths - 1]
-        beta_suffix = jnp.cumsum(terms.beta[::-1] * w_all[::-1, None], axis=0)[lengths - 1]
-        P_h = information_inverse(Lam_suffix + prior_info[None])
-        F_h = F[None] + jnp.einsum("hij,hj->hi", P_h, beta_suffix - (prior_info @ (F - F0))[None])
-        # Change-point tests, binary segmentation from the whole buffer.
-        j = jnp.array(K - 1)
-        threshold = chi2_threshold(d) if self.threshold is None else self.threshold
-        for _ in range(self.levels):
-            stat = mahalanobis(P_h - P_h[j][None] + DIFF_JITTER * jnp.eye(d)[None], F_h - F_h[j][None])
-            stat = jnp.where(lengths < lengths[j], stat, 0.0)
-            best = jnp.argmax(stat)
-            j = jnp.where(stat[best] > threshold, best, j)
-        F_new, cov = F_h[j], P_h[j]
-        taus_new = taus + (terms.g - jnp.einsum("kia,a->ki", terms.G, F_new - F)) * w_all[:, None]
-        result = with_finite_check(result, F_new, cov, taus_new)
-        ok = result == RESULTS.successful
-        new = AdaptiveWindowState(zs, taus_new, valid, F_new, lengths[j], cache)
-        restart = _restart(model, zs, valid, z, F0, cache)
-        restart = AdaptiveWindowState(restart.zs, restart.taus, valid, restart.F, jnp.array(0), restart.cache)
-        new = mask(ok, new, restart)
-        return new, FilterStep(new.F, jnp.where(ok, cov, jnp.nan), result)
