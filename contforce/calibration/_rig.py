@@ -136,5 +136,6 @@ class Precurvature(AbstractParameter):
             raise ValueError(f"Precurvature: the {type(model).__name__} has no precurvature (the spatial robot has)")
 
     def apply(self, setup, u):
-        delta = jnp.concatenate([u, jnp.zeros(3 - u.shape[0], u.dtype)])
-        return eqx.tree_at(lambda st: st.model.precurvature, setup, setup.model.precurvature + delta)
+        u_star = setup.model.precurvature
+        delta = jnp.concatenate([u, jnp.zeros(u_star.shape[0] - u.shape[0], u.dtype)])
+        return eqx.tree_at(lambda st: st.model.precurvature, setup, u_star + delta)

@@ -10,7 +10,6 @@ from jaxtyping import Array, Bool, Float
 from ..core import RESULTS, with_finite_check
 from ._base import (
     DIFF_JITTER,
-    AbstractForceFilter,
     FilterStep,
     as_matrix,
     as_vector,
@@ -20,6 +19,7 @@ from ._base import (
     mask,
 )
 from ._window import (
+    AbstractWindowMAP,
     AbstractWindowLinearization,
     ExactLinearization,
     LinearizationCache,
@@ -40,7 +40,7 @@ class AdaptiveWindowState(eqx.Module):
     cache: LinearizationCache | None = None
 
 
-class AdaptiveWindowMAP(AbstractForceFilter):
+class AdaptiveWindowMAP(AbstractWindowMAP):
     r"""The window MAP of `SlidingWindowMAP` with the window cut at every step where a
     change-point test finds the force changed: a force that has been static since
     the buffer began is estimated from all of it, one that has just changed from the
@@ -103,11 +103,6 @@ class AdaptiveWindowMAP(AbstractForceFilter):
         if self.max_window < 1 or self.iterations < 1 or self.levels < 0:
             raise ValueError("AdaptiveWindowMAP: max_window and iterations must be >= 1, levels >= 0")
         self.linearization.check("AdaptiveWindowMAP", self.max_window)
-
-    @property
-    def relinearize(self) -> int | None:
-        """The stored linearisation's k (None for the exact one)."""
-        return getattr(self.linearization, "relinearize", None)
 
     def init(self, model, z0):
         K, n = self.max_window, model.num_actuators

@@ -131,7 +131,19 @@ def _linearization(relinearize, linearization) -> AbstractWindowLinearization:
     return ExactLinearization() if relinearize is None else StoredLinearization(int(relinearize))
 
 
-class SlidingWindowMAP(AbstractForceFilter):
+class AbstractWindowMAP(AbstractForceFilter):
+    """A window MAP filter (sliding or adaptive): what they share beyond the filter
+    interface, the window's `linearization` strategy."""
+
+    linearization: eqx.AbstractVar[AbstractWindowLinearization]
+
+    @property
+    def relinearize(self) -> int | None:
+        """The stored linearisation's k (None for the exact one)."""
+        return getattr(self.linearization, "relinearize", None)
+
+
+class SlidingWindowMAP(AbstractWindowMAP):
     r"""Sliding-window MAP: the force that best explains the last `window`
     measurements, assuming it is constant over the window, with each step's τ_t an
     unknown that is also measured (the factor-graph formulation of current work):
@@ -201,11 +213,6 @@ class SlidingWindowMAP(AbstractForceFilter):
         if self.consider < 0:
             raise ValueError(f"SlidingWindowMAP: consider must be >= 0, got {self.consider}")
         self.linearization.check("SlidingWindowMAP", self.window)
-
-    @property
-    def relinearize(self) -> int | None:
-        """The stored linearisation's k (None for the exact one)."""
-        return getattr(self.linearization, "relinearize", None)
 
     def init(self, model, z0):
         K, n = self.window, model.num_actuators

@@ -53,11 +53,12 @@ def parse_static_table(raw, model) -> dict:
 
 def _on_setup(model, robot_like):
     """`robot_like` seen through `model`'s setup when `model` is a calibrated rig."""
+    import equinox as eqx
+
     from contforce import calibration as cal
 
     if isinstance(model, cal.SetupModel):
-        s = model.setup
-        return cal.SetupModel(cal.Setup(robot_like, s.tension_scale, s.frame_rotation, s.frame_translation))
+        return eqx.tree_at(lambda m: m.setup.model, model, robot_like)
     return robot_like
 
 
@@ -77,9 +78,11 @@ def static_estimates(model, robot, data, Q, static: dict) -> list[dict]:
                           "has an empty output cell; a static estimate needs every output of every row")
     cands = static["candidates"]
     models = None if cands is None else [_on_setup(model, m) for m in robot.point_load_candidates(cands)]
+    # each row's measurement in the model's layout (its outputs, then its actuation)
+    measurements = np.asarray(jax.vmap(robot.measurement)(jnp.asarray(data.outputs), jnp.asarray(data.tensions)))
     rows = []
     for c, label in enumerate(data.labels):
-        zs = jnp.asarray(np.concatenate([data.outputs, data.tensions], axis=1)[data.index == c])
+        zs = jnp.asarray(measurements[data.index == c])
         at, posterior = None, math.nan
         if models is not None:
             comp = cf.compare_models(models, zs, Q, P_F0=P_F0)
