@@ -25,6 +25,8 @@ from .core import (  # the core first: it turns on x64
     configure_realtime_cpu as configure_realtime_cpu,
 )
 from .numerics import (
+    ConjugatePointTest as ConjugatePointTest,
+    Stability as Stability,
     FixedStepAdjoint as FixedStepAdjoint,
     LoopedRungeKutta as LoopedRungeKutta,
     UnrolledRungeKutta as UnrolledRungeKutta,

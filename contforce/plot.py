@@ -153,6 +153,33 @@ def plot_force_estimates(ax, F_est, F_cov=None, F_true=None, *, steps=None, k: f
     return arts
 
 
+def plot_load_profile(ax, load, estimate, covariance=None, truth=None, *, length: float, k: float = 2.0,
+                      num_points: int = 121):
+    """A distributed load along the backbone: the force density f(s) (mN/m, world
+    x, y, z) of an estimated coefficient vector of `load` (a
+    `cf.spatial.DistributedForce`), with ±kσ bands from its `covariance`, and the
+    `truth`'s profile dashed, over s ∈ [0, `length`] (drawn in mm). Returns the
+    artists."""
+    s = np.linspace(0.0, float(length), num_points)
+    colors = ("tab:orange", "tab:purple", "tab:green")
+    if covariance is None:
+        f, sd = np.asarray(load.profile(estimate, s)), None
+    else:
+        f, sd = (np.asarray(a) for a in load.profile(estimate, s, covariance))
+    arts = []
+    for i, axis in enumerate("xyz"):
+        arts.append(ax.plot(s * 1e3, f[:, i] * 1e3, color=colors[i], lw=1.2, label=f"f{axis} estimate")[0])
+        if sd is not None:
+            arts.append(ax.fill_between(s * 1e3, (f[:, i] - k * sd[:, i]) * 1e3, (f[:, i] + k * sd[:, i]) * 1e3,
+                                        color=colors[i], alpha=0.2, lw=0, label=f"±{k:g}σ"))
+        if truth is not None:
+            arts.append(ax.plot(s * 1e3, np.asarray(load.profile(truth, s))[:, i] * 1e3, color=colors[i], lw=1.0,
+                                ls="--", label=f"true f{axis}")[0])
+    ax.set_xlabel("arc length s (mm)")
+    ax.set_ylabel("force density (mN/m)")
+    return arts
+
+
 def plot_force_error_sigma(ax, F_est, F_cov, F_true, *, steps=None, k: Sequence[float] = (1.0, 3.0)):
     """One filter run's error per axis (mN) with the filter's own ±σ and ±3σ bands:
     whether the reported uncertainty covers the error. Returns the artists."""

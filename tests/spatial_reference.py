@@ -36,7 +36,7 @@ class RefRod:
     Kbt: np.ndarray
     tendons: list  # (routing, end)
     kirchhoff: bool = True
-    f: np.ndarray = field(default_factory=lambda: np.zeros(3))  # per unit length, world
+    f: np.ndarray = field(default_factory=lambda: np.zeros(3))  # per unit length, world; or a function of s
     kink: bool = True
     u_star: np.ndarray = field(default_factory=lambda: np.zeros(3))  # precurvature, body frame
 
@@ -58,7 +58,8 @@ class RefRod:
             A += Ai; G += -Ai @ hat(r); H += -hat(r) @ Ai @ hat(r); a += ai; b += np.cross(r, ai)
         # Strain rates from the balance laws with the constitutive law differentiated.
         nb, mb = R.T @ n, R.T @ m
-        fb = R.T @ self.f
+        f = self.f(s) if callable(self.f) else self.f
+        fb = R.T @ f
         if self.kirchhoff:
             # m_b' = Kbt u';  m' = R(u × m_b + m_b') = -p' × n - R (H u' + b)
             # n' = -f - R (G u' + a)
@@ -71,7 +72,7 @@ class RefRod:
             dv, du = sol[:3], sol[3:]
         f_t = R @ (A @ dv + G @ du + a)
         l_t = R @ (G.T @ dv + H @ du + b)
-        dn = -self.f - f_t
+        dn = -f - f_t
         dm = -np.cross(R @ v, n) - l_t
         return np.concatenate([R @ v, (R @ hat(u)).ravel(), dn, dm])
 

@@ -26,8 +26,10 @@ def test_default_model_prints_the_paper_values(subprocess_env):
 def test_loaded_model_and_bad_input(run_cli):
     status, out, err = run_cli("model", "--force-mN", "30", "30")
     assert status == 0, err
-    assert "tip pose" in out and "F = [30. 30.] mN" in out
+    assert "tip pose" in out and "F = [30. 30.] mN" in out and "elastically stable" in out
     assert "compiling" in err and "solved in" in err  # what it is doing, on stderr
+    status, out, err = run_cli("model", "--tau-mNm", "0", "0", "--force-mN", "-180", "0")  # just past Euler's load
+    assert status == 1 and "tip pose" not in out and "elastically unstable" in err
     status, out, err = run_cli("model", "--force-mN", "-20000", "0")  # far past buckling: the solve fails
     assert status == 1 and "tip pose" not in out
     assert err.splitlines()[-1].startswith("contforce: a non-finite value") and "contforce: contforce" not in err

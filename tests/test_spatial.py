@@ -31,6 +31,11 @@ GRAVITY = (0.0, -9.81, 0.0)
 HELIX_EXT = SpatialTendonRobot(tendons=HELIX_TENDONS, density=7800.0, gravity=GRAVITY, kirchhoff=False)
 POINT_AT = 0.1
 POINT = np.array([0.02, 0.01, -0.03])
+# Two point forces along the body (N, world), the first at POINT_AT.
+POINTS = ((POINT_AT, POINT), (0.17, np.array([-0.015, 0.025, 0.01])))
+# A force density on three Gaussians (N/m, world), beside the point force.
+DENSITY_CENTRES, DENSITY_WIDTH = (0.05, 0.12, 0.2), 0.04
+DENSITY = np.array([[0.2, -0.1, 0.05], [0.0, 0.15, 0.0], [-0.1, 0.0, 0.1]])
 
 TAU4 = np.array([2.0, 0.7, 0.3, 1.1])
 TAU6 = np.array([1.5, 0.2, 0.4, 0.3, 1.2, 0.1])
@@ -38,11 +43,14 @@ F = np.array([0.06, -0.04, 0.03])
 M = np.array([0.002, -0.001, 0.003])
 
 
-def solve(robot, tau, force, moment, points=False):
-    """Every call of a robot with the same structure, so that each compiles once."""
+def solve(robot, tau, force, moment, points=False, density=None):
+    """Every call of a robot with the same structure, so that each compiles once (with
+    `points`, a point force and a force density, zero unless given)."""
     kw = {}
     if points:
-        kw = dict(point_forces=[(POINT_AT, jnp.asarray(POINT))], sample_at=(POINT_AT,))
+        coefficients = np.zeros((len(DENSITY_CENTRES), 3)) if density is None else density
+        kw = dict(point_forces=[(at, jnp.asarray(P)) for at, P in POINTS], sample_at=tuple(at for at, _ in POINTS),
+                  density=cf.spatial.ForceDensity(DENSITY_CENTRES, DENSITY_WIDTH, jnp.asarray(coefficients)))
     return robot.solve(jnp.asarray(tau, float), jnp.asarray(force, float), jnp.asarray(moment, float), **kw)
 
 
@@ -159,16 +167,21 @@ def reference_rod(robot):
 
 @pytest.mark.parametrize("name, robot, tau, points", [
     ("straight", DEFAULT, TAU4, False),
-    ("helical, point force, gravity, extensible", HELIX_EXT, TAU4, True),
+    ("helical, two point forces, force density, gravity, extensible", HELIX_EXT, TAU4, True),
     ("two segments, precurved", TWO_SEGMENT_PRECURVED, TAU6, False),
 ])
 def test_matches_scipy(name, robot, tau, points):
-    sol = solve(robot, tau, F, M, points)
+    sol = solve(robot, tau, F, M, points, DENSITY if points else None)
     assert sol.converged
     rod = reference_rod(robot)
+    if points:  # the reference's own Gaussians: f(s) = weight + Σ c_k exp(−(s − μ_k)²/2w²)
+        weight = rod.f
+        rod.f = lambda s: weight + np.exp(-0.5 * ((s - np.array(DENSITY_CENTRES)) / DENSITY_WIDTH) ** 2) @ DENSITY
     # The reference's own root find, started 0.5 % away from contforce's base wrench.
-    p, R, x = rod.solve(tau, F, M, [(POINT_AT, POINT)] if points else (), guess=1.005 * np.asarray(sol.base_wrench))
+    p, R, x = rod.solve(tau, F, M, POINTS if points else (), guess=1.005 * np.asarray(sol.base_wrench))
     np.testing.assert_allclose(sol.position, p, rtol=0, atol=1e-8)
+    if points:  # the backbone where each point force acts
+        np.testing.assert_allclose(sol.positions, [rod.cut_positions[at] for at, _ in POINTS], rtol=0, atol=1e-8)
     assert rotation_angle(sol.rotation, R) < 1e-8
     np.testing.assert_allclose(sol.base_wrench, x, rtol=0, atol=1e-8)
 
@@ -177,17 +190,17 @@ def test_matches_scipy(name, robot, tau, points):
 # Global balance
 
 
-def balance_error(robot, sol, tau, force, moment, point=None):
+def balance_error(robot, sol, tau, force, moment, points=()):
     """n(0) and m(0) against F + ΣP − Σ τ_i t_i(0) and M + p(L) × F + Σ p_j × P_j −
-    Σ τ_i r_i(0) × t_i(0) (no distributed load)."""
+    Σ τ_i r_i(0) × t_i(0) (no distributed load; `points` those of `solve`)."""
     x = np.asarray(sol.base_wrench)
     u = np.linalg.solve(np.asarray(robot.K_bt), x[3:])
     v = np.array([0, 0, 1.0]) if robot.kirchhoff else np.array([0, 0, 1.0]) + np.linalg.solve(np.asarray(robot.K_se), x[:3])
     n = np.array(force, float)
     m = np.array(moment, float) + np.cross(np.asarray(sol.position), force)
-    if point is not None:
-        n += point
-        m += np.cross(np.asarray(sol.positions[0]), point)
+    for j, (_, P) in enumerate(points):
+        n += P
+        m += np.cross(np.asarray(sol.positions[j]), P)
     for t, tk in zip(robot.tendons, tau):
         r, dr, _ = (np.asarray(a) for a in t.routing(jnp.zeros(())))
         pd = np.cross(u, r) + dr + v
@@ -200,10 +213,10 @@ def balance_error(robot, sol, tau, force, moment, point=None):
 def test_global_balance_closes():
     # HELIX_EXT's structure (one compiled program) without its weight.
     helix = SpatialTendonRobot(tendons=HELIX_TENDONS, gravity=GRAVITY, kirchhoff=False)
-    cases = [(DEFAULT, TAU4, None), (helix, TAU4, POINT), (TWO_SEGMENT, TAU6, None)]
-    for robot, tau, point in cases:
-        sol = solve(robot, tau, F, M, point is not None)
-        dn, dm = balance_error(robot, sol, tau, F, M, point)
+    cases = [(DEFAULT, TAU4, ()), (helix, TAU4, POINTS), (TWO_SEGMENT, TAU6, ())]
+    for robot, tau, points in cases:
+        sol = solve(robot, tau, F, M, bool(points))
+        dn, dm = balance_error(robot, sol, tau, F, M, points)
         assert dn < 1e-9 and dm < 1e-9, (robot.tendons, dn, dm)
 
 

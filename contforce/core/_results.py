@@ -44,6 +44,12 @@ class RESULTS(eqxi.Enumeration):
         "contforce: the calibration's Levenberg-Marquardt iteration did not converge within "
         "max_steps (calibrate); the parameters and their covariance are not valid."
     )
+    unstable = (
+        "contforce: the equilibrium the shooting solver found is elastically unstable (a "
+        "conjugate point on the rod, by the conjugate-point test of the solver's stability): "
+        "the load is past a buckling load of this shape and the rod would snap to another; "
+        "its pose is not returned. Try a warm start from a stable neighbour, or a smaller load."
+    )
 
 
 #: The failure members, in order of definition (`first_failure` picks the last present).
@@ -54,6 +60,7 @@ _FAILURES = (
     RESULTS.integration_failed,
     RESULTS.map_failed,
     RESULTS.calibration_failed,
+    RESULTS.unstable,
 )
 
 

@@ -18,6 +18,13 @@ from ._shooting import (
     shoot as shoot,
     shooting_result as shooting_result,
 )
+from ._stability import (
+    ConjugatePointTest as ConjugatePointTest,
+    Stability as Stability,
+    conjugate_point_matrices as conjugate_point_matrices,
+    determinants as determinants,
+    is_stable as is_stable,
+)
 from ._so3 import (
     cross as cross,
     hat as hat,

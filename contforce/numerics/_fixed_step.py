@@ -25,11 +25,13 @@ class FixedStepAdjoint(dfx.AbstractAdjoint):
 
 
 def fixed_step_solve(solver: dfx.AbstractSolver, term: dfx.AbstractTerm, y0, args, num_steps: int,
-                     t0: float = 0.0, t1: float = 1.0):
+                     t0: float = 0.0, t1: float = 1.0, save_steps: bool = False):
     """Integrate `term` from `t0` to `t1` in `num_steps` equal steps of `solver`, with
     diffrax's manual-stepping API (`solver.init`, `solver.step`) inside one `lax.scan`.
 
-    Returns `(y1, ok)`: the state at `t1` and whether every step reported success.
+    Returns `(y1, ok)`: the state at `t1` and whether every step reported success;
+    with `save_steps`, `(y1, ok, ys)`, `ys` the state after each step stacked on a
+    leading axis of `num_steps` (its last entry is `y1`).
 
     It is the computation `diffeqsolve(..., ConstantStepSize(), adjoint=FixedStepAdjoint(),
     max_steps=num_steps, saveat=SaveAt(t1=True))` performs, without the solve loop's
@@ -46,10 +48,10 @@ def fixed_step_solve(solver: dfx.AbstractSolver, term: dfx.AbstractTerm, y0, arg
         y, state, ok = carry
         ti = t0 + i * h
         y, _, _, state, result = solver.step(term, ti, ti + h, y, args, state, made_jump=False)
-        return (y, state, ok & (result == dfx.RESULTS.successful)), None
+        return (y, state, ok & (result == dfx.RESULTS.successful)), (y if save_steps else None)
 
     steps = jnp.arange(num_steps, dtype=jnp.result_type(float))
-    (y1, _, ok), _ = lax.scan(body, (y0, state0, jnp.array(True)), steps)
-    return y1, ok
+    (y1, _, ok), ys = lax.scan(body, (y0, state0, jnp.array(True)), steps)
+    return (y1, ok, ys) if save_steps else (y1, ok)
 
 

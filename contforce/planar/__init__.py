@@ -14,6 +14,7 @@ from ._solve import (
     RodSolution as RodSolution,
     jacobians as jacobians,
     solve_rod as solve_rod,
+    stability as stability,
     tip_pose as tip_pose,
     tip_pose_and_jacobians as tip_pose_and_jacobians,
 )

@@ -9,7 +9,8 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from ..core import SO2, AbstractForceModel, Euclidean, Linearization, Prediction, ProductSpace, concrete
-from ._solve import RodSolution, jacobians, solve_rod, tip_pose, tip_pose_and_jacobians
+from ..numerics import Stability
+from ._solve import RodSolution, jacobians, solve_rod, stability, tip_pose, tip_pose_and_jacobians
 from ._solver import ShootingSolver
 
 
@@ -233,3 +234,8 @@ class PlanarTendonRobot(AbstractForceModel):
         """`(p, J, C, solution)` in one forward-mode pass; see
         `contforce.tip_pose_and_jacobians`."""
         return tip_pose_and_jacobians(self, tau, F, **kwargs)
+
+    def stability(self, tau, F, **kwargs) -> Stability:
+        """The elastic stability of the equilibrium at `(tau, F)` (a `cf.Stability`);
+        see `contforce.planar.stability`."""
+        return stability(self, tau, F, **kwargs)

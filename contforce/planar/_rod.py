@@ -116,6 +116,33 @@ def integrate_rod(
     return residual, jnp.stack(state[:3]), ok, curves
 
 
+def rotation_path(z: Array, robot: PlanarTendonRobot, tau: Array, F: Array, moment: Array, solver: ShootingSolver):
+    """The rod integrated from the base angle `z[0]` and curvature `z[1]` (the base
+    coordinates of the conjugate-point test's Jacobi fields): `(residual, thetas)`, the
+    tip residual and θ at the base and after every step (`rotation_arc_lengths`)."""
+    EI = robot.EI
+    theta0, u0 = z[0], z[1]
+    zero = jnp.zeros_like(u0)
+    state = (zero, zero, theta0, jnp.cos(theta0), jnp.sin(theta0), u0)
+    thetas = [theta0[None]]
+    for start, end, k in robot.segments():
+        state, _, ys = fixed_step_solve(solver.ode_solver, _TERM, state, (end - start, EI, F), solver.steps_per_segment,
+                                        save_steps=True)
+        thetas.append(ys[2])
+        state = (*state[:5], state[5] - (zero if k is None else tau[k] / EI))
+    return state[5] - moment / EI, jnp.concatenate(thetas)
+
+
+def rotation_arc_lengths(robot: PlanarTendonRobot, solver: ShootingSolver) -> Array:
+    """The arc lengths of `rotation_path`'s samples (the base, then every step's end)."""
+    n = solver.steps_per_segment
+    dtype = robot.length.dtype
+    parts = [jnp.zeros((1,), dtype)]
+    for start, end, _ in robot.segments():
+        parts.append(start + (end - start) * jnp.arange(1, n + 1, dtype=dtype) / n)
+    return jnp.concatenate(parts)
+
+
 def unloaded_tip_pose(robot: PlanarTendonRobot, tau: ArrayLike, moment: ArrayLike = 0.0):
     """The closed-form tip pose for zero tip force: a chain of circular arcs, each
     segment of constant curvature $(\\sum_{j \\ge k} \\tau_j + M)/EI$ (paper §II, the

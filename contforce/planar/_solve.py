@@ -12,8 +12,10 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ..core import RESULTS
-from ..numerics import ShootingParams, ShootingProblem, call_with_throw, mask_failed, shoot, shooting_result
-from ._rod import initial_guess, integrate_rod
+from ..numerics import ShootingParams, ShootingProblem, Stability, call_with_throw, conjugate_point_matrices
+from ..numerics import determinants, is_stable
+from ..numerics import mask_failed, shoot, shooting_result
+from ._rod import initial_guess, integrate_rod, rotation_arc_lengths, rotation_path
 from ._solver import ShootingSolver
 
 if TYPE_CHECKING:
@@ -123,6 +125,8 @@ def solve_rod(
         _, _, curve_ok, curves = integrate_rod(shot.value, robot, tau, F, moment, solver, curve_points)
         ok = ok & curve_ok
     result = shooting_result(shot.root_result, ok, shot.outputs, shot.value, shot.residual)
+    if solver.stability is not None:
+        result = _unstable_where(result, _stability_matrices(robot, tau, F, moment, solver, shot.value))
     pose = mask_failed(result, shot.outputs)
     if throw:
         pose = result.error_if(pose, result != RESULTS.successful)
@@ -136,6 +140,35 @@ def solve_rod(
         s=s,
         curve=curve,
     )
+
+
+def _stability_matrices(robot, tau, F, moment, solver, u0):
+    """The conjugate-point test's matrices at `rotation_arc_lengths` for the
+    equilibrium of base curvature `u0` (Jacobi fields in the base angle and curvature)."""
+    robot, tau, F, moment, u0 = jax.tree_util.tree_map(
+        lambda v: lax.stop_gradient(v) if eqx.is_array(v) else v, (robot, tau, F, moment, u0))
+    z = jnp.stack([jnp.zeros_like(u0), u0])
+    J_r, J_k = jax.jacfwd(lambda z_: rotation_path(z_, robot, tau, F, moment, solver))(z)
+    return conjugate_point_matrices(J_r[None], J_k[:, None, :])
+
+
+def _unstable_where(result, M):
+    return RESULTS.where((result == RESULTS.successful) & ~is_stable(M), RESULTS.unstable, result)
+
+
+@eqx.filter_jit
+def stability(robot: PlanarTendonRobot, tau: ArrayLike, F: ArrayLike, *, moment: ArrayLike = 0.0,
+              u0: ArrayLike | None = None) -> Stability:
+    """The elastic stability of the equilibrium `solve_rod` finds at (τ, F): the
+    conjugate-point test (`cf.ConjugatePointTest`) at the base and after every
+    integration step, whatever the robot's `solver.stability`. A straight rod under a
+    compressive tip force P has determinants cos k(L − s), k² = P/EI."""
+    tau, F, moment = _check_inputs(robot, tau, F, moment)
+    solver = robot.solver
+    sol = solve_rod(robot, tau, F, moment=moment, u0=u0)
+    M = _stability_matrices(without_solver(robot), tau, F, moment, solver, sol.u0)
+    result = sol.result if solver.stability is not None else _unstable_where(sol.result, M)
+    return Stability(rotation_arc_lengths(robot, solver), determinants(M), is_stable(M), result)
 
 
 def _shoot(u0, params: ShootingParams, config):

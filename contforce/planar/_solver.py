@@ -4,7 +4,7 @@ import diffrax as dfx
 import equinox as eqx
 import optimistix as optx
 
-from ..numerics import FixedStepAdjoint, UnrolledRungeKutta
+from ..numerics import ConjugatePointTest, FixedStepAdjoint, UnrolledRungeKutta
 
 
 class ShootingSolver(eqx.Module):
@@ -32,6 +32,11 @@ class ShootingSolver(eqx.Module):
         their compositions (e.g. `jax.grad` of a function of J and C);
         `diffrax.DirectAdjoint()` does too, several times slower;
         `diffrax.ForwardMode()` supports forward mode only.
+    - `stability`: `None` (the default): the equilibrium is returned unchecked.
+        `cf.ConjugatePointTest()`: every solve also checks the equilibrium's elastic
+        stability and returns `RESULTS.unstable` where it fails (past a buckling load:
+        a straight rod under a compressive tip force beyond Euler's load π²EI/4L²); one more
+        forward pass with two tangents.
 
     Under `FixedStepAdjoint` an integration is not a `diffrax.diffeqsolve` call but the
     same steps of `ode_solver` through diffrax's manual-stepping API
@@ -46,8 +51,12 @@ class ShootingSolver(eqx.Module):
     max_newton_steps: int = eqx.field(static=True, default=20)
     newton_adjoint: dfx.AbstractAdjoint = FixedStepAdjoint()
     ode_adjoint: dfx.AbstractAdjoint = FixedStepAdjoint()
+    stability: ConjugatePointTest | None = None
 
     def __check_init__(self):
+        if self.stability is not None and not isinstance(self.stability, ConjugatePointTest):
+            raise ValueError(f"ShootingSolver: stability must be None or contforce.ConjugatePointTest(), "
+                             f"got {self.stability!r}")
         if self.steps_per_segment < 1:
             raise ValueError("ShootingSolver: steps_per_segment must be >= 1")
         if self.max_newton_steps < 1:

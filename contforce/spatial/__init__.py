@@ -6,13 +6,15 @@ from ..numerics import hat as hat, vee as vee
 from ._loads import (
     AbstractLoad as AbstractLoad,
     CandidatePointForce as CandidatePointForce,
+    DistributedForce as DistributedForce,
+    ForceDensity as ForceDensity,
     KnownDirection as KnownDirection,
     PointForce as PointForce,
     TipForce as TipForce,
     TipWrench as TipWrench,
 )
 from ._robot import SpatialTendonRobot as SpatialTendonRobot
-from ._scenarios import disc_load as disc_load, spatial_test1 as spatial_test1, spatial_test2 as spatial_test2
+from ._scenarios import disc_load as disc_load, distributed_load as distributed_load, spatial_test1 as spatial_test1, spatial_test2 as spatial_test2
 from ._sensors import AbstractSensor as AbstractSensor, ShapeSensor as ShapeSensor, TipPoseSensor as TipPoseSensor
 from ._solve import SpatialRodSolution as SpatialRodSolution
 from ._solver import SpatialSolver as SpatialSolver, approximate_slope as approximate_slope

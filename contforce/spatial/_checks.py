@@ -117,3 +117,33 @@ def check_tendons(tendons: tuple):
         if not isinstance(t, Tendon):
             raise TypeError(f"{WHERE}: tendons[{k}] must be a cf.Tendon, got {type(t).__name__}")
     return tendons
+
+
+def check_discs(discs, length) -> tuple[float, ...]:
+    """The discs' arc lengths: a count k gives L/k … L."""
+    if discs is None:
+        return ()
+    if isinstance(discs, (int, np.integer)) and not isinstance(discs, bool):
+        if discs < 1:
+            raise ValueError(f"{WHERE}: discs must be a positive count or arc lengths (m), got {discs}")
+        return tuple(length * (k + 1) / int(discs) for k in range(int(discs)))
+    try:
+        at = np.asarray(discs, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{WHERE}: discs must be a count or arc lengths (m), got {discs!r}") from None
+    if at.ndim != 1 or at.size == 0 or not np.all(np.isfinite(at)) or np.any(at <= 0) \
+            or np.any(at > length * (1 + 1e-12)) or np.any(np.diff(at) <= 0):
+        raise ValueError(f"{WHERE}: discs must be increasing arc lengths in (0, {length}] m, got {discs!r}")
+    return tuple(float(a) for a in at)
+
+
+def check_disc_friction(mu, n):
+    mu = jnp.asarray(mu, dtype=float)
+    if mu.ndim == 0:
+        mu = jnp.full(n, mu)
+    if mu.shape != (n,):
+        raise ValueError(f"{WHERE}: disc_friction must be a scalar or one per tendon ({n},), got shape {mu.shape}")
+    arr = concrete(mu)
+    if arr is not None and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{WHERE}: disc_friction must be finite (the log of the tension kept per disc)")
+    return mu

@@ -13,14 +13,16 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from ..core import AbstractForceModel, Linearization, Prediction, ProductSpace, concrete, standard_promotion
-from ..numerics import call_with_throw, inv3
+from ..numerics import Stability, call_with_throw, inv3
 from ._checks import WHERE as _WHERE, check_loads as _check_loads, check_scalar as _check_scalar
+from ._checks import check_disc_friction as _check_disc_friction, check_discs as _check_discs
 from ._checks import check_tendons, check_vector as _check_vector, cross_section, material
 from ._checks import stiffness as _stiffness
-from ._loads import AbstractLoad, CandidatePointForce, KnownDirection, PointForce, make_load
+from ._loads import AbstractLoad, CandidatePointForce, ForceDensity, KnownDirection, PointForce, make_load
 from ._rod import RodData
 from ._solve import SpatialRodSolution, pose_jacobians as _pose_jacobians, result_of as _result
 from ._solve import sensor_jacobians as _sensor_jacobians, solve_checked as _solve
+from ._solve import stability_checked as _stability
 from ._sensors import AbstractSensor, ShapeSensor, TipPoseSensor
 from ._solver import SpatialSolver
 from ._tendons import DEFAULT_LENGTH, Tendon, default_tendons
@@ -69,11 +71,14 @@ class SpatialTendonRobot(AbstractForceModel):
         model does.
     - `load`: the load the force-sensing layer estimates, a load strategy
         (`cf.spatial.TipForce()`, the default; `TipWrench()`; `PointForce(at)`;
-        `CandidatePointForce(at, index)`; `KnownDirection(force, direction)`) or, as
-        a convenience, its name: `"force"` (tip force, 3), `"wrench"` (tip force and
-        moment, 6) or `"point"` (a point force at arc length `load_at`, 3; a tuple of
-        candidate arc lengths gives a `CandidatePointForce`); with `load_direction`
-        (3,), a known world direction of the force, the load being its magnitude.
+        `CandidatePointForce(at, index)`; `KnownDirection(force, direction)`;
+        `DistributedForce(centres, width)`) or, as a convenience, its name: `"force"`
+        (tip force, 3), `"wrench"` (tip force and moment, 6), `"point"` (a point force
+        at arc length `load_at`, 3; a tuple of candidate arc lengths gives a
+        `CandidatePointForce`) or `"distributed"` (a force density on Gaussians
+        centred at `load_at`, of width `load_width`, 3 per centre); with
+        `load_direction` (3,), a known world direction of the force, the load being
+        its magnitude.
     - `sensor`: what is measured besides the tensions, a sensor strategy
         (`cf.spatial.TipPoseSensor(orientation=True)`, the default, or
         `ShapeSensor(at, orientation=False)`) or its name: `"tip-pose"` or `"shape"`
@@ -139,6 +144,7 @@ class SpatialTendonRobot(AbstractForceModel):
         load: str | AbstractLoad = "force",
         load_at: float | Sequence[float] | None = None,
         load_direction: ArrayLike | None = None,
+        load_width: float | None = None,
         sensor: str | AbstractSensor = "tip-pose",
         sensor_at: Sequence[float] | None = None,
         sensor_orientation: bool | None = None,
@@ -164,8 +170,7 @@ class SpatialTendonRobot(AbstractForceModel):
             K_bt = jnp.stack([E * second_moment, E * second_moment, 2 * G * second_moment])
         self.K_se = _stiffness("K_se", K_se, "N")
         self.K_bt = _stiffness("K_bt", K_bt, "N m^2")
-        # Loads carried by the robot.
-        _check_scalar("density", density, "kg/m^3", allow_zero=True)
+        _check_scalar("density", density, "kg/m^3", allow_zero=True)  # the loads carried by the robot
         vectors = (("gravity", gravity, "m/s^2"), ("distributed_force", distributed_force, "N/m"),
                    ("precurvature", precurvature, "1/m"))
         for name, value, unit in vectors:
@@ -191,9 +196,8 @@ class SpatialTendonRobot(AbstractForceModel):
         self.disc_friction = _check_disc_friction(disc_friction, len(tendons))
         _check_scalar("disc_mass", disc_mass, "kg", allow_zero=True)
         self.disc_mass = jnp.asarray(disc_mass, dtype=float)
-        self.kirchhoff = bool(kirchhoff)
-        self.kink_forces = bool(kink_forces)
-        self.load = _check_load(self, make_load(load, load_at, load_direction))
+        self.kirchhoff, self.kink_forces = bool(kirchhoff), bool(kink_forces)
+        self.load = _check_load(self, make_load(load, load_at, load_direction, width=load_width))
         self.sensor = _make_sensor(self, sensor, sensor_at, sensor_orientation)
 
     # ----------------------------------------------------------------------------------
@@ -249,6 +253,7 @@ class SpatialTendonRobot(AbstractForceModel):
         point_forces: Sequence[tuple[float, ArrayLike]] = (),
         guess: ArrayLike | None = None,
         sample_at: Sequence[float] | None = None,
+        density: ForceDensity | None = None,
         throw: bool = False,
     ) -> SpatialRodSolution:
         """Solve the boundary-value problem by shooting on the base wrench.
@@ -263,6 +268,8 @@ class SpatialTendonRobot(AbstractForceModel):
             the unloaded shape.
         - `sample_at`: arc lengths (m, static) at which to return the backbone's
             positions and frames.
+        - `density`: a `cf.spatial.ForceDensity`, a force per unit length along the
+            backbone (N/m, world) on top of the robot's own.
         - `throw`: raise (also inside jit) when the solve fails; by default read
             `result` (the pose is then NaN, never a wrong number).
         """
@@ -272,8 +279,21 @@ class SpatialTendonRobot(AbstractForceModel):
         # No guess travels as NaNs, and every guess as a strongly typed float array: one
         # compiled program for all of them.
         guess = jnp.full(6, jnp.nan, dtype=float) if guess is None else jnp.asarray(guess, dtype=float)
-        return call_with_throw(_solve, self, tensions, force, moment, tuple(loads), guess, samples,
+        _check_density(density)
+        return call_with_throw(_solve, self, tensions, force, moment, tuple(loads), guess, samples, density,
                                throw=throw, result_of=_result)
+
+    def stability(self, tensions: ArrayLike, force: ArrayLike | None = None, moment: ArrayLike | None = None, *,
+                  point_forces: Sequence[tuple[float, ArrayLike]] = (), guess: ArrayLike | None = None,
+                  density: ForceDensity | None = None) -> Stability:
+        """The elastic stability of the equilibrium `solve` finds (same arguments): the
+        conjugate-point test (`cf.ConjugatePointTest`) at the base and after every
+        integration step, whatever the robot's `solver.stability`; a `cf.Stability`."""
+        tensions, force, moment = _check_loads(self, tensions, force, moment)
+        loads = tuple((self._check_position("point_forces arc length", s), P) for s, P in point_forces)
+        guess = jnp.full(6, jnp.nan, dtype=float) if guess is None else jnp.asarray(guess, dtype=float)
+        _check_density(density)
+        return _stability(self, tensions, force, moment, loads, guess, density)
 
     def tip_pose(self, tensions, force=None, moment=None, *, throw: bool = True, **kwargs):
         """The tip pose `(p, R)`: position (3,) and rotation (3, 3), world <- body.
@@ -402,8 +422,10 @@ class SpatialTendonRobot(AbstractForceModel):
     def predict(self, actuation, load) -> Prediction:
         """What the sensor measures (see `output_space`) and the solve's result, never
         raising."""
-        force, moment, points = self.loads_of(jnp.asarray(load, dtype=float))
-        sol = self.solve(actuation, force, moment, point_forces=points, sample_at=self.sensor.sample_at())
+        load = jnp.asarray(load, dtype=float)
+        force, moment, points = self.loads_of(load)
+        sol = self.solve(actuation, force, moment, point_forces=points, sample_at=self.sensor.sample_at(),
+                         density=self.load.density(load))
         return Prediction(self.sensor.value(sol), sol.result)
 
     def linearize(self, actuation, load) -> Linearization:
@@ -415,6 +437,11 @@ class SpatialTendonRobot(AbstractForceModel):
             return Linearization(_pose_value(p, R), J, C, sol.result)
         value, J, C, result = _sensor_jacobians(self, actuation, load)
         return Linearization(value, J, C, result)
+
+
+def _check_density(density) -> None:
+    if density is not None and not isinstance(density, ForceDensity):
+        raise TypeError(f"{_WHERE}: density must be a contforce.spatial.ForceDensity, got {type(density).__name__}")
 
 
 def _check_load(robot, load: AbstractLoad) -> AbstractLoad:
@@ -448,33 +475,3 @@ def _make_sensor(robot, sensor, at, orientation) -> AbstractSensor:
 def _pose_value(p, R):
     with standard_promotion():
         return jnp.concatenate([p, jaxlie.SO3.from_matrix(R).wxyz])
-
-
-def _check_discs(discs, length) -> tuple[float, ...]:
-    """The discs' arc lengths: a count k gives L/k … L."""
-    if discs is None:
-        return ()
-    if isinstance(discs, (int, np.integer)) and not isinstance(discs, bool):
-        if discs < 1:
-            raise ValueError(f"{_WHERE}: discs must be a positive count or arc lengths (m), got {discs}")
-        return tuple(length * (k + 1) / int(discs) for k in range(int(discs)))
-    try:
-        at = np.asarray(discs, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{_WHERE}: discs must be a count or arc lengths (m), got {discs!r}") from None
-    if at.ndim != 1 or at.size == 0 or not np.all(np.isfinite(at)) or np.any(at <= 0) \
-            or np.any(at > length * (1 + 1e-12)) or np.any(np.diff(at) <= 0):
-        raise ValueError(f"{_WHERE}: discs must be increasing arc lengths in (0, {length}] m, got {discs!r}")
-    return tuple(float(a) for a in at)
-
-
-def _check_disc_friction(mu, n):
-    mu = jnp.asarray(mu, dtype=float)
-    if mu.ndim == 0:
-        mu = jnp.full(n, mu)
-    if mu.shape != (n,):
-        raise ValueError(f"{_WHERE}: disc_friction must be a scalar or one per tendon ({n},), got shape {mu.shape}")
-    arr = concrete(mu)
-    if arr is not None and not np.all(np.isfinite(arr)):
-        raise ValueError(f"{_WHERE}: disc_friction must be finite (the log of the tension kept per disc)")
-    return mu

@@ -30,6 +30,7 @@ from jaxtyping import Array
 from ..core import standard_promotion
 from ..numerics import cross, fixed_step_solve, hat, inv3, mat_mat, mat_t_vec, mat_vec
 from ._layout import Cut, Piece, groups
+from ._loads import ForceDensity
 from ._solver import SpatialSolver
 
 if TYPE_CHECKING:
@@ -128,9 +129,11 @@ def _tendon_terms(rod: RodData, tensions, active, s, u, v) -> _TendonLoads:
 
 def _vector_field(sigma, state, args):
     """d/dσ of `(p, R, n_b, m_b)` on a piece `[s0, s0 + ell]` (σ ∈ [0, 1])."""
-    ell, s0, rod, tensions, f_world, active = args
+    ell, s0, rod, tensions, f_world, density, active = args
     _, R, n_b, m_b = state
     s = s0 + ell * sigma
+    if density is not None:
+        f_world = f_world + density.at(s)
     e3 = jnp.asarray(_E3, dtype=m_b.dtype)
     u = rod.u_star + mat_vec(rod.K_bt_inv, m_b)
     v = e3 if rod.kirchhoff else e3 + mat_vec(rod.K_se_inv, n_b)
@@ -158,8 +161,8 @@ _TERM = dfx.ODETerm(_vector_field)
 
 
 @eqx.filter_jit
-def _integrate_piece(ode_solver, steps, state, args):
-    return fixed_step_solve(ode_solver, _TERM, state, args, steps)
+def _integrate_piece(ode_solver, steps, state, args, save_steps=False):
+    return fixed_step_solve(ode_solver, _TERM, state, args, steps, save_steps=save_steps)
 
 
 def _unit(x):
@@ -227,15 +230,41 @@ class Loads(NamedTuple):
     moment: Array  # (3,) tip moment, world
     point_forces: tuple[Array, ...]  # (3,) each, world, at the layout's load positions
     distributed: Array  # (3,) force per unit length, world (gravity included)
+    density: ForceDensity | None = None  # a force density along the backbone (N/m, world)
+
+
+def _piece_tensions(robot, tensions, piece):
+    """The tendons' tensions along a piece and past its cut: each disc passed keeps
+    e^(−μ) of a tendon's tension (μ = `disc_friction`)."""
+    if not robot.discs:
+        return tensions, tensions
+    mu = robot.disc_friction.astype(tensions.dtype)
+    after = piece.discs_passed + (1 if piece.cut.disc else 0)
+    return tensions * jnp.exp(-mu * piece.discs_passed), tensions * jnp.exp(-mu * after)
+
+
+def _step_ends(s0, stop, steps):
+    """The arc lengths where each of a piece's `steps` fixed steps ends (…, steps)."""
+    k = jnp.arange(1, steps + 1, dtype=jnp.result_type(s0, stop))
+    return s0[..., None] + (stop - s0)[..., None] * k / steps
 
 
 def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Loads,
-               pieces: tuple[Piece, ...], solver: SpatialSolver, kink: bool):
-    """Integrate from the base wrench `x0`; returns `(residual, p, R, ok, samples)`."""
+              pieces: tuple[Piece, ...], solver: SpatialSolver, kink: bool, R0=None, path: bool = False):
+    """Integrate from the base wrench `x0` (and base orientation `R0`, default I);
+    returns `(residual, p, R, ok, samples)`, and with `path` also `(s, Rs)`: the
+    orientation at the base and after every integration step (the conjugate-point
+    test's samples)."""
     dtype = x0.dtype
-    state = (jnp.zeros(3, dtype), jnp.eye(3, dtype=dtype), x0[:3], x0[3:])
+    state = (jnp.zeros(3, dtype), jnp.eye(3, dtype=dtype) if R0 is None else R0, x0[:3], x0[3:])
     ok = jnp.array(True)
     samples = {}
+    path_s, path_R = [jnp.zeros((1,), dtype)], [state[1][None]]  # with `path`: the samples so far
+
+    def trace(s0, stop, steps, Rs):
+        if path:
+            path_s.append(jnp.reshape(_step_ends(s0, stop, steps), (-1,)))
+            path_R.append(jnp.reshape(Rs, (-1, 3, 3)))
     zero = jnp.zeros(3, dtype)
 
     def point_at(cut):
@@ -243,15 +272,6 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
 
     def stop_of(piece):
         return robot.length if piece.end is None else jnp.asarray(piece.end, dtype)
-
-    def tensions_of(piece):
-        """The tendons' tensions along a piece and past its cut: each disc passed keeps
-        e^(−μ) of a tendon's tension (μ = `disc_friction`)."""
-        if not robot.discs:
-            return tensions, tensions
-        mu = robot.disc_friction.astype(dtype)
-        after = piece.discs_passed + (1 if piece.cut.disc else 0)
-        return tensions * jnp.exp(-mu * piece.discs_passed), tensions * jnp.exp(-mu * after)
 
     for group in groups(pieces):
         last = group[-1]
@@ -265,19 +285,21 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
                                 for q in group])
             xs = (starts, stops, points)
             if robot.discs:  # each piece's own tensions (a rod without discs traces what it did before)
-                xs = xs + tuple(jnp.stack(t) for t in zip(*(tensions_of(q) for q in group)))
+                xs = xs + tuple(jnp.stack(t) for t in zip(*(_piece_tensions(robot, tensions, q) for q in group)))
 
             def body(carry, xs, template=template):
                 state, ok = carry
                 s0, stop, point, *piece_tensions = xs
                 t_before, t_after = piece_tensions if piece_tensions else (tensions, tensions)
-                args = (stop - s0, s0, rod, t_before, loads.distributed, template.active)
-                state, piece_ok = _integrate_piece(solver.ode_solver, template.steps, state, args)
+                args = (stop - s0, s0, rod, t_before, loads.distributed, loads.density, template.active)
+                state, piece_ok, *ys = _integrate_piece(solver.ode_solver, template.steps, state, args, path)
                 jumped = _jump(state, stop, rod, t_before, template.cut, point, None, kink, solver.kink_iterations,
                                t_after)
-                return (jumped, ok & piece_ok), state  # the state at the piece's end, before its cut
+                # the state at the piece's end, before its cut (and every step's orientation)
+                return (jumped, ok & piece_ok), (state, ys[0][1] if path else None)
 
-            (_, ok_group), ends = jax.lax.scan(body, (state, ok), xs)
+            (_, ok_group), (ends, Rs) = jax.lax.scan(body, (state, ok), xs)
+            trace(starts, stops, template.steps, Rs)
             ok = ok & ok_group
             state = jax.tree_util.tree_map(lambda x: x[-1], ends)  # the last piece's end, before its cut
             ps, Rs = ends[0], ends[1]
@@ -286,8 +308,10 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
                     samples[j] = (ps[k], Rs[k])
         else:
             s0 = jnp.asarray(last.start, dtype)
-            args = (stop_of(last) - s0, s0, rod, tensions_of(last)[0], loads.distributed, last.active)
-            state, piece_ok = _integrate_piece(solver.ode_solver, last.steps, state, args)
+            args = (stop_of(last) - s0, s0, rod, _piece_tensions(robot, tensions, last)[0], loads.distributed, loads.density,
+                    last.active)
+            state, piece_ok, *ys = _integrate_piece(solver.ode_solver, last.steps, state, args, path)
+            trace(s0, stop_of(last), last.steps, ys[0][1] if path else None)
             ok = ok & piece_ok
             for j in last.cut.samples:
                 samples[j] = (state[0], state[1])
@@ -297,11 +321,13 @@ def integrate(x0, robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
         if cut.tip:
             point = loads.force if point is None else point + loads.force
             moment = loads.moment
-        t_before, t_after = tensions_of(last)
+        t_before, t_after = _piece_tensions(robot, tensions, last)
         state = _jump(state, stop_of(last), rod, t_before, cut, point, moment, kink, solver.kink_iterations,
                       t_after)
     p, R, n_b, m_b = state
     residual = jnp.concatenate([R @ n_b, R @ m_b])
+    if path:
+        return residual, p, R, ok, samples, (jnp.concatenate(path_s), jnp.concatenate(path_R))
     return residual, p, R, ok, samples
 
 
@@ -342,9 +368,14 @@ def initial_guess(robot: SpatialTendonRobot, rod: RodData, tensions, loads: Load
             p_mid = (T @ jaxlie.SE3.exp(twist * ell / 2)).translation()
             T = T @ jaxlie.SE3.exp(twist * ell)
             p_end = T.translation()
-        # ∫ f ds and ∫ p × f ds over the piece (Simpson's rule).
+        # ∫ f ds and ∫ p × f ds over the piece (Simpson's rule; a density's ∫ f ds exactly).
         n0 = n0 + f * ell
         m0 = m0 + cross(ell * (p_start + 4 * p_mid + p_end) / 6, f)
+        if loads.density is not None:
+            d = loads.density
+            n0 = n0 + d.integral(s0, stop)
+            m0 = m0 + ell / 6 * (cross(p_start, d.at(s0)) + 4 * cross(p_mid, d.at(s0 + ell / 2))
+                                 + cross(p_end, d.at(stop)))
         for j in piece.cut.loads:
             P = loads.point_forces[j]
             n0, m0 = n0 + P, m0 + cross(p_end, P)

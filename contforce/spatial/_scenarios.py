@@ -77,3 +77,33 @@ def disc_load(
         load[0] = -weight
     tau = np.tile(np.asarray(tensions, dtype=float), (num_steps, 1))
     return Scenario(jnp.asarray(tau), jnp.asarray(np.tile(load, (num_steps, 1))), name="disc-load")
+
+
+def distributed_load(
+    model,
+    num_steps: int = 20,
+    tensions: Sequence[float] = (1.0, 0.3, 0.2, 0.3),
+    peak: float = 0.5,
+    at: float = 0.6,
+    spread: float | None = None,
+    direction: Sequence[float] = (1.0, 0.5, 0.0),
+    onset: int = 5,
+) -> Scenario:
+    """A load spread along the body (a contact with tissue): the tensions fixed; from
+    step `onset` on, a force density on the `model`'s basis (`load="distributed"`):
+    coefficients `peak` (N/m) × exp(−(μ_k − at·L)²/2ℓ²) along the world `direction`,
+    ℓ = `spread` (m, default the larger of the basis' width and L/8)."""
+    from ._loads import DistributedForce
+
+    load = getattr(model, "load", None)
+    if not isinstance(load, DistributedForce):
+        raise ValueError("the distributed-load scenario needs a robot with load = \"distributed\"")
+    L = float(model.length_hint)
+    ell = max(load.width, L / 8) if spread is None else float(spread)
+    mu = np.asarray(load.centres)
+    u = np.asarray(direction, dtype=float)
+    u = u / np.linalg.norm(u)
+    coefficients = peak * np.exp(-0.5 * ((mu - at * L) / ell) ** 2)[:, None] * u[None, :]
+    F = np.where((np.arange(num_steps) >= onset)[:, None], coefficients.reshape(-1)[None, :], 0.0)
+    tau = np.tile(np.asarray(tensions, dtype=float), (num_steps, 1))
+    return Scenario(jnp.asarray(tau), jnp.asarray(F), name="distributed-load")

@@ -13,7 +13,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
 from ..core import RESULTS
-from ..numerics import ShootingParams, ShootingProblem, mask_failed, shoot, shooting_result, vee
+from ..numerics import ShootingParams, ShootingProblem, Stability, conjugate_point_matrices, determinants, hat
+from ..numerics import is_stable, mask_failed, shoot, shooting_result, vee
 from ._checks import check_loads
 from ._layout import Piece, layout
 from ._rod import Loads, initial_guess, integrate
@@ -65,8 +66,8 @@ class _Config(NamedTuple):
 def _shoot(x0, params: ShootingParams, config: _Config):
     """The shooting core's view of the rod: `((residual, (p, R, samples)), ok)` from
     the base wrench; the tip force and moment are `params.tip`."""
-    robot, rod, points, distributed = params.slow
-    loads = Loads(params.tip[:3], params.tip[3:], points, distributed)
+    robot, rod, points, distributed, density = params.slow
+    loads = Loads(params.tip[:3], params.tip[3:], points, distributed, density)
     residual, p, R, ok, samples = integrate(x0, robot, rod, params.fast, loads, config.pieces,
                                             config.solver, config.kink)
     return (residual, (p, R, tuple(samples[j] for j in sorted(samples)))), ok
@@ -97,7 +98,7 @@ def solve(robot: SpatialTendonRobot, tensions, loads: Loads, pieces, *, guess=No
     bare = robot.without_solver()
     default = initial_guess(bare, rod, tensions, loads, pieces)
     guess = default if guess is None else jnp.where(jnp.isnan(guess), default, guess)
-    params = ShootingParams(tensions, (bare, rod, loads.point_forces, loads.distributed),
+    params = ShootingParams(tensions, (bare, rod, loads.point_forces, loads.distributed, loads.density),
                             jnp.concatenate([loads.force, loads.moment]))
     shot = shoot(_problem(pieces, robot.solver, robot.kink_forces), params, guess)
     p, R, samples = shot.outputs
@@ -106,6 +107,9 @@ def solve(robot: SpatialTendonRobot, tensions, loads: Loads, pieces, *, guess=No
         positions = jnp.stack([q for q, _ in samples])
         rotations = jnp.stack([Rs for _, Rs in samples])
     result = shooting_result(shot.root_result, shot.ok, p, R, shot.value, positions)
+    if robot.solver.stability is not None:
+        M, _ = stability_matrices(bare, rod, tensions, loads, pieces, shot.value, robot.solver, robot.kink_forces)
+        result = unstable_where(result, M)
     p, R, positions, rotations = mask_failed(result, (p, R, positions, rotations))
     if throw:
         p = result.error_if(p, result != RESULTS.successful)
@@ -122,6 +126,32 @@ def solve(robot: SpatialTendonRobot, tensions, loads: Loads, pieces, *, guess=No
     )
 
 
+def _no_gradient(tree):
+    return jax.tree_util.tree_map(lambda v: jax.lax.stop_gradient(v) if eqx.is_array(v) else v, tree)
+
+
+def stability_matrices(robot, rod, tensions, loads: Loads, pieces, x, solver: SpatialSolver, kink: bool):
+    """The conjugate-point test's matrices and their arc lengths for the equilibrium of
+    base wrench `x`: Jacobi fields in the base orientation's tangent δθ and the base
+    wrench, the orientation's tangent vee(Rᵀ δR) at the base and after every step."""
+    robot, rod, tensions, loads, x = _no_gradient((robot, rod, tensions, loads, x))
+
+    def fields(z):
+        R0 = jnp.eye(3, dtype=z.dtype) + hat(z[:3])  # first order at z = 0: δR = δθ^
+        residual, *_, (s, Rs) = integrate(z[3:], robot, rod, tensions, loads, pieces, solver, kink, R0=R0, path=True)
+        return (residual, Rs), (s, Rs)
+
+    z = jnp.concatenate([jnp.zeros(3, x.dtype), x])
+    (J_r, dRs), (s, Rs) = jax.jacfwd(fields, has_aux=True)(z)
+    J_k = jax.vmap(lambda R, dR: jax.vmap(lambda d: vee(R.T @ d), in_axes=2, out_axes=1)(dR))(Rs, dRs)
+    return conjugate_point_matrices(J_r, J_k), s
+
+
+def unstable_where(result, M):
+    """`result`, or `RESULTS.unstable` where it is successful but the test fails."""
+    return RESULTS.where((result == RESULTS.successful) & ~is_stable(M), RESULTS.unstable, result)
+
+
 def pose_tangent(p, R, dp, dR):
     """A pose derivative in the tangent `[δp; δφ]` with δR = δφ^ R :
     `dp` (3, k), `dR` (3, 3, k) -> (6, k)."""
@@ -133,8 +163,8 @@ def result_of(sol):
     return sol.result
 
 
-@eqx.filter_jit
-def solve_checked(robot, tensions, force, moment, point_forces, guess, sample_at, *, throw=False):
+def _inputs(robot, tensions, force, moment, point_forces, guess, sample_at, density=None):
+    """The checked inputs of a solve: `(tensions, loads, pieces, guess)`."""
     tensions, force, moment = check_loads(robot, tensions, force, moment)
     dtype = tensions.dtype
     points = []
@@ -150,13 +180,31 @@ def solve_checked(robot, tensions, force, moment, point_forces, guess, sample_at
         at.extend(robot.discs)
     pieces = layout(tuple(t.end for t in robot.tendons), robot.length_hint, tuple(at), sample_at, robot.solver,
                     robot.discs)
-    loads = Loads(force, moment, tuple(points), robot.weight_per_length.astype(dtype))
+    if density is not None:
+        density = eqx.tree_at(lambda d: d.coefficients, density, jnp.asarray(density.coefficients, dtype=dtype))
+    loads = Loads(force, moment, tuple(points), robot.weight_per_length.astype(dtype), density)
     guess = jnp.asarray(guess, dtype=dtype)
     if guess.shape != (6,):
         raise ValueError(f"guess must be a base wrench of shape (6,), got shape {guess.shape}")
-    s = jnp.asarray(sample_at, dtype=dtype) if sample_at else None
-    return solve(robot, tensions, loads, pieces, guess=guess, num_samples=len(sample_at),
-                      sample_s=s, throw=throw)
+    return tensions, loads, pieces, guess
+
+
+@eqx.filter_jit
+def solve_checked(robot, tensions, force, moment, point_forces, guess, sample_at, density=None, *, throw=False):
+    tensions, loads, pieces, guess = _inputs(robot, tensions, force, moment, point_forces, guess, sample_at,
+                                             density)
+    s = jnp.asarray(sample_at, dtype=tensions.dtype) if sample_at else None
+    return solve(robot, tensions, loads, pieces, guess=guess, num_samples=len(sample_at), sample_s=s, throw=throw)
+
+
+@eqx.filter_jit
+def stability_checked(robot, tensions, force, moment, point_forces, guess, density=None) -> Stability:
+    tensions, loads, pieces, guess = _inputs(robot, tensions, force, moment, point_forces, guess, (), density)
+    sol = solve(robot, tensions, loads, pieces, guess=guess)
+    M, s = stability_matrices(robot.without_solver(), robot.rod_data(), tensions, loads, pieces, sol.base_wrench,
+                              robot.solver, robot.kink_forces)
+    result = sol.result if robot.solver.stability is not None else unstable_where(sol.result, M)
+    return Stability(s, determinants(M), is_stable(M), result)
 
 
 @eqx.filter_jit
@@ -166,7 +214,8 @@ def pose_jacobians(robot, tensions, load, extra_moment, *, throw=False):
 
     def pose(t, f):
         force, moment, points = robot.loads_of(f)
-        sol = robot.solve(t, force, moment + extra_moment, point_forces=points, throw=throw)
+        sol = robot.solve(t, force, moment + extra_moment, point_forces=points, density=robot.load.density(f),
+                          throw=throw)
         return (sol.position, sol.rotation), sol
 
     ((dp_t, dp_f), (dR_t, dR_f)), sol = jax.jacfwd(pose, argnums=(0, 1), has_aux=True)(tensions, load)
@@ -182,7 +231,8 @@ def sensor_jacobians(robot, tensions, load):
 
     def out(t, f):
         force, moment, points = robot.loads_of(f)
-        sol = robot.solve(t, force, moment, point_forces=points, sample_at=sensor.sample_at())
+        sol = robot.solve(t, force, moment, point_forces=points, sample_at=sensor.sample_at(),
+                          density=robot.load.density(f))
         return (sensor.positions(sol), sol.rotation), sol
 
     ((dp_t, dp_f), (dR_t, dR_f)), sol = jax.jacfwd(out, argnums=(0, 1), has_aux=True)(tensions, load)

@@ -4,7 +4,7 @@ import diffrax as dfx
 import equinox as eqx
 import optimistix as optx
 
-from ..numerics import LoopedRungeKutta
+from ..numerics import ConjugatePointTest, LoopedRungeKutta
 
 
 class SpatialSolver(eqx.Module):
@@ -45,6 +45,11 @@ class SpatialSolver(eqx.Module):
         initial guess by Newton on the exact slope (same tolerances); `num_steps` then
         counts both. Default `True`. Vmapped, the retry runs only while a lane of the
         batch needs it (the lanes that converged keep their root).
+    - `stability`: `None` (the default): the equilibrium is returned unchecked.
+        `cf.ConjugatePointTest()`: every solve also checks the equilibrium's elastic
+        stability and returns `RESULTS.unstable` where it fails (past a buckling load:
+        a straight rod under a compressive tip force beyond Euler's load π²EI/4L²); one more
+        forward pass with nine tangents (the base orientation and wrench).
 
     The defaults favour compile time (a Monte Carlo compiles once and runs wide
     batches). A real-time loop that compiles once and then runs one step at a time
@@ -62,8 +67,12 @@ class SpatialSolver(eqx.Module):
     jacobian_steps: int | None = eqx.field(static=True, default=None)
     jacobian_solver: dfx.AbstractSolver | None = None
     retry_exact: bool = eqx.field(static=True, default=True)
+    stability: ConjugatePointTest | None = None
 
     def __check_init__(self):
+        if self.stability is not None and not isinstance(self.stability, ConjugatePointTest):
+            raise ValueError(f"SpatialSolver: stability must be None or contforce.ConjugatePointTest(), "
+                             f"got {self.stability!r}")
         for name in ("steps", "min_piece_steps", "max_newton_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"SpatialSolver: {name} must be >= 1")

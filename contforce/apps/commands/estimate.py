@@ -214,6 +214,29 @@ def plot_estimates(path: Path, t, F_mean, F_cov, title: str) -> None:
         plt.close(fig)
 
 
+def _plot_profile(out: Path, robot, mean, cov, name: str) -> str | None:
+    """A distributed load's last estimate along the backbone with its ±2σ band
+    (`load_profile.png`); None for another load."""
+    load = getattr(robot, "load", None)
+    if not hasattr(load, "profile"):
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from contforce import plot as cfp
+
+    with plt.rc_context(cfp.STYLE):
+        fig, ax = plt.subplots(figsize=(7, 3.6), layout="constrained")
+        cfp.plot_load_profile(ax, load, mean, cov, length=float(robot.length_hint))
+        ax.set_title(f"the last estimate of the load along the backbone, {name}")
+        ax.legend(loc="best", ncols=3)
+        fig.savefig(out / "load_profile.png")
+        plt.close(fig)
+    return "load_profile.png"
+
+
 # --- the command ---
 
 PARSER = dict(help="estimate the tip force from a recorded log (CSV)",
@@ -284,6 +307,7 @@ def run(args: argparse.Namespace) -> int:
     d = robot.load_dim
     plot_estimates(out / "estimates.png", t, F_mean[:, :d], F_cov[:, :d, :d],
                    f"{case.params['filter']} filter on {Path(args.log).name}")
+    profile = _plot_profile(out, robot, F_mean[-1, :d], F_cov[-1, :d, :d], Path(args.log).name)
     sd = np.sqrt(F_cov[-1].diagonal()) * 1e3
     print(f"contforce: {len(z)} rows, filter {case.params['filter']!r}, {int((~ok).sum())} failed steps")
     final = ", ".join(f"{name} = {F_mean[-1, i] * 1e3:.2f} ± {sd[i]:.2f} mN" for i, name in enumerate(robot.load_names))
@@ -292,7 +316,7 @@ def run(args: argparse.Namespace) -> int:
         final = ", ".join(f"{name} = {F_mean[-1, d + i]:.4g} ± {sd[d + i] * 1e-3:.2g}"
                           for i, name in enumerate(names[d:]))
         print(f"  the parameters' estimated change from their prior mean: {final}")
-    print(f"contforce: wrote {out}/estimates.csv and {out}/estimates.png")
+    print(f"contforce: wrote {out}/estimates.csv and {out}/estimates.png" + (f" and {profile}" if profile else ""))
     return 0
 
 

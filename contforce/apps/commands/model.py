@@ -1,6 +1,8 @@
 """`contforce model`: the paper's robot solved at one actuation and tip load; the tip
 pose, J = ∂p/∂τ, C = ∂p/∂F and their singular values (the conditioning that makes
-force sensing hard). Inputs in mN m and mN (the flags' names say so)."""
+force sensing hard), the equilibrium checked for elastic stability (the
+conjugate-point test: past a buckling load the command fails, saying so). Inputs in
+mN m and mN (the flags' names say so)."""
 
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ def _outcomes():
     from ...core import RESULTS
 
     return tuple(getattr(RESULTS, name) for name in (
-        "successful", "newton_max_steps_reached", "newton_failed", "nonfinite", "integration_failed"))
+        "successful", "newton_max_steps_reached", "newton_failed", "nonfinite", "integration_failed", "unstable"))
 
 
 def _solve(robot, tau, F, moment):
@@ -57,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"contforce: {old} is now {new} (the unit is in the name)", file=sys.stderr)
             return 2
     robot = cf.PlanarTendonRobot(
-        length=args.length, diameter=args.diameter, youngs_modulus=args.youngs_modulus
+        length=args.length, diameter=args.diameter, youngs_modulus=args.youngs_modulus,
+        solver=cf.ShootingSolver(stability=cf.ConjugatePointTest()),
     )
     if len(args.tau_mNm) != robot.num_tendons:
         print(f"contforce: --tau-mNm needs {robot.num_tendons} values (mN m)", file=sys.stderr)
@@ -80,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
           f"tendons end at {np.asarray(robot.tendon_terminations) * 1e3} mm")
     print(f"  tau = {np.asarray(args.tau_mNm)} mN m, F = {np.asarray(args.force_mN)} mN, "
           f"M = {args.moment_mNm} mN m")
-    print(f"  Newton iterations: {int(num_steps)}, u(0) = {float(u0):.9f} 1/m")
+    print(f"  Newton iterations: {int(num_steps)}, u(0) = {float(u0):.9f} 1/m; the equilibrium is elastically "
+          f"stable (conjugate-point test)")
     print()
     print(f"tip pose p = [x, y, theta] = [{p[0] * 1e3:.6f} mm, {p[1] * 1e3:.6f} mm, "
           f"{p[2]:.6f} rad ({np.degrees(p[2]):.4f} deg)]")
@@ -91,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
     print(C)
     sj = np.linalg.svd(J[:2], compute_uv=False)
     sc = np.linalg.svd(C[:2], compute_uv=False)
+    sj, sc = np.where(sj == 0, np.nan, sj), np.where(sc == 0, np.nan, sc)  # rank one (a straight rod): no ratio
     print()
     print(f"singular values of J's position rows: {sj[0]:.4g}, {sj[1]:.4g} m/(N m) "
           f"(ratio {sj[0] / sj[1]:.0f})")

@@ -34,10 +34,15 @@ def sigma_mN(variance) -> float:
     return float(f"{math.sqrt(float(variance)) / MN:.12g}")
 
 
-def prior(params, d):
+def prior(params, d, model=None):
+    """The load prior P_F0: `prior_force_sigma_mN` per component, correlated as the
+    model's load strategy says (a distributed load's smoothness), else independent."""
     import jax.numpy as jnp
 
-    return jnp.eye(d) * (params["prior_force_sigma_mN"] * MN) ** 2
+    load = getattr(model, "load", None)
+    correlation = load.correlation() if hasattr(load, "correlation") else None
+    base = jnp.eye(d) if correlation is None or correlation.shape != (d, d) else jnp.asarray(correlation)
+    return base * (params["prior_force_sigma_mN"] * MN) ** 2
 
 
 def random_walk(params, model, process_sigma):

@@ -10,7 +10,7 @@ def _cls():
 
 
 def _build(p, Q, model, Sigma_F, process_sigma):
-    return _cls()(Q, max_window=p["window"], threshold=p["change_threshold"], P_F0=prior(p, model.load_dim),
+    return _cls()(Q, max_window=p["window"], threshold=p["change_threshold"], P_F0=prior(p, model.load_dim, model),
                   iterations=p["iterations"], relinearize=p.get("relinearize"))
 
 

@@ -11,7 +11,7 @@ def _cls():
 
 def _build(p, Q, model, Sigma_F, process_sigma):
     W_tau, W_F = random_walk(p, model, process_sigma)
-    return _cls()(Q, W_tau, W_F, P_F0=prior(p, model.load_dim), iterations=p["iterations"])
+    return _cls()(Q, W_tau, W_F, P_F0=prior(p, model.load_dim, model), iterations=p["iterations"])
 
 
 ENTRY = FilterEntry("iterated", _cls, {"prior_force_sigma_mN": ("P_F0", sigma_mN), "iterations": ("iterations", int)}, _build)

@@ -11,7 +11,7 @@ def _cls():
 
 def _build(p, Q, model, Sigma_F, process_sigma):
     W_tau, W_F = random_walk(p, model, process_sigma)
-    return _cls()(Q, W_tau, W_F, P_F0=prior(p, model.load_dim), jump_window=p["jump_window"],
+    return _cls()(Q, W_tau, W_F, P_F0=prior(p, model.load_dim, model), jump_window=p["jump_window"],
                   jump_threshold=p["jump_threshold"])
 
 

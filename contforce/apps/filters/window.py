@@ -10,7 +10,7 @@ def _cls():
 
 
 def _build(p, Q, model, Sigma_F, process_sigma):
-    return _cls()(Q, window=p["window"], P_F0=prior(p, model.load_dim), iterations=p["iterations"],
+    return _cls()(Q, window=p["window"], P_F0=prior(p, model.load_dim, model), iterations=p["iterations"],
                   relinearize=p.get("relinearize"))
 
 

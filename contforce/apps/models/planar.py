@@ -11,6 +11,9 @@ from .._registry import ModelEntry, signature_defaults
 
 MNM = 1e-3
 
+STABILITY_MEANING = ("check every equilibrium's elastic stability (the conjugate-point test): a solve past a "
+                     "buckling load is a failed step, counted with the solver failures")
+
 
 def _draw_planar_bound(robot, tau, F, B, scale, label):
     """`contforce sensors`' directions picture: the backbone and the force bound B
@@ -39,6 +42,7 @@ def _log_limits(robot) -> dict:
 
 
 def planar_entry() -> ModelEntry:
+    from contforce.numerics import ConjugatePointTest
     from contforce.planar import PlanarTendonRobot, paper_test1, paper_test2
 
     keys = signature_defaults(PlanarTendonRobot, {
@@ -47,9 +51,14 @@ def planar_entry() -> ModelEntry:
         "youngs_modulus": (float, "Young's modulus (Pa)"),
         "tendon_terminations": (list, "arc lengths where the tendons end (m); default L/2, L"),
     })
+    keys["check_stability"] = (bool, False, STABILITY_MEANING)
 
     def build(values):
+        from contforce.planar import ShootingSolver
+
         kwargs = dict(values)
+        if kwargs.pop("check_stability", False):
+            kwargs["solver"] = ShootingSolver(stability=ConjugatePointTest())
         if "tendon_terminations" in kwargs:
             kwargs["tendon_terminations"] = tuple(kwargs["tendon_terminations"])
         return PlanarTendonRobot(**kwargs)

@@ -9,6 +9,7 @@ import numpy as np
 
 from .._config import ConfigError, Tables, check_type, reject_unknown
 from .._registry import ModelEntry, signature_defaults
+from .planar import STABILITY_MEANING
 
 MN = 1e-3
 
@@ -46,10 +47,34 @@ def _tendon(spec, where):
                           check_type(f"{where}.rate", spec.get("rate", 10.0), float), end=end)
 
 
+_DISTRIBUTED_KEYS = {
+    "load_centres": (list, "load = \"distributed\": the centres of its Gaussian basis (m), e.g. [0.06, 0.12, 0.18, 0.242]"),
+    "load_width": (float, "load = \"distributed\": the Gaussians' width σ (m); default the centres' smallest spacing"),
+    "load_correlation_length": (float, "load = \"distributed\": the coefficients' prior correlation length along the "
+                                "backbone (m; the smoothness of the profile); default load_width"),
+}
+
+
 def _build(values):
-    from contforce.spatial import SpatialTendonRobot
+    from contforce.numerics import ConjugatePointTest
+    from contforce.spatial import SpatialSolver, SpatialTendonRobot
 
     kwargs = dict(values)
+    if kwargs.pop("check_stability", False):
+        kwargs["solver"] = SpatialSolver(stability=ConjugatePointTest())
+    basis = {k: kwargs.pop(k) for k in _DISTRIBUTED_KEYS if k in kwargs}
+    if kwargs.get("load") == "distributed":
+        from contforce.spatial import DistributedForce
+
+        if "load_centres" not in basis:
+            raise ConfigError("robot.load = \"distributed\" needs robot.load_centres: the basis' centres (m)")
+        if kwargs.get("load_at") is not None or kwargs.get("load_direction") is not None:
+            raise ConfigError("robot.load = \"distributed\" takes load_centres, load_width and "
+                              "load_correlation_length, not load_at or load_direction")
+        kwargs["load"] = DistributedForce([check_type("robot.load_centres[]", c, float) for c in basis["load_centres"]],
+                                          basis.get("load_width"), basis.get("load_correlation_length"))
+    elif basis:
+        raise ConfigError(f"robot.{next(iter(basis))} applies only to load = \"distributed\"")
     if "tendons" in kwargs:
         specs = kwargs["tendons"]
         if not specs:
@@ -100,11 +125,12 @@ def _draw_bound(robot, tau, F, B, scale, label):
 
 
 def _scenarios():
-    from contforce.spatial import disc_load, spatial_test1, spatial_test2
+    from contforce.spatial import disc_load, distributed_load, spatial_test1, spatial_test2
 
     return {"spatial-test1": lambda model: spatial_test1(),
             "spatial-test2": lambda model: spatial_test2(model),
-            "disc-load": lambda model: disc_load(model)}
+            "disc-load": lambda model: disc_load(model),
+            "distributed-load": lambda model: distributed_load(model)}
 
 
 def _log_limits(robot) -> dict:
@@ -146,13 +172,17 @@ def spatial_entry() -> ModelEntry:
                           "(0.04 ≈ 4 % lost per disc)"),
         "disc_mass": (float, "each disc's mass (kg), its weight under gravity"),
         "kink_forces": (bool, "the push of continuing tendons where another ends"),
-        "load": (str, "what the filters estimate: force (tip, 3), wrench (tip, 6) or point (at load_at, 3)"),
+        "load": (str, "what the filters estimate: force (tip, 3), wrench (tip, 6), point (at load_at, 3) or "
+                 "distributed (a force density on a Gaussian basis, 3 per centre, N/m: the prior_force_sigma_mN "
+                 "keys are then mN/m)"),
         "load_at": (float, "arc length of the point force when load = \"point\" (m)"),
         "load_direction": (list, "a known world direction of the force: the filters estimate its magnitude"),
         "sensor": (str, "tip-pose (the tip position and orientation) or shape (backbone positions)"),
         "sensor_at": (list, "shape sensor: arc lengths of the measured points (m); default ten discs L/10 ... L"),
         "sensor_orientation": (bool, "also measure the tip orientation (default: tip-pose yes, shape no)"),
     })
+    keys["check_stability"] = (bool, False, STABILITY_MEANING)
+    keys.update({name: (kind, None, meaning) for name, (kind, meaning) in _DISTRIBUTED_KEYS.items()})
     keys["tendons"] = (Tables, None, ("tendon tables, e.g. [{ kind = \"straight\", offset = [0.008, 0.0], end = 0.242 }, "
                                     "{ kind = \"helical\", offset = 0.008, phase_deg = 0, rate = 10 }]; default four "
                                     "straight tendons at 8 mm, 0/90/180/270 deg"))
