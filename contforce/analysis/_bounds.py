@@ -50,25 +50,31 @@ def trajectory_force_crlb(model, taus: ArrayLike, F: ArrayLike, Q: ArrayLike):
                             jnp.asarray(0))
 
 
-def scenario_force_crlb(model, scenario, Q, static_from: int):
+def scenario_force_crlb(model, scenario, Q, static_from: int, prior=None):
     """The trajectory bound (d, d), in N² (its `cf.rms` is the RMS force σ, N), for a
     scenario whose force is static from step `static_from` to the end: τ_t over those
     steps and the final F. `static_from` is a traced value: one compiled program serves
-    every `static_from` and every scenario of the same length."""
+    every `static_from` and every scenario of the same length. With a `prior`
+    covariance of the load (d, d), the Bayesian bound: its inverse added to the
+    information (for a load the data leave partly unobserved, a distributed load)."""
     T = scenario.tau.shape[0]
     start = concrete(static_from)
     if start is not None and not (start.shape == () and 0 <= int(start) < T):
         raise ValueError(f"scenario_force_crlb: static_from must be a step in 0..{T - 1}, got {static_from!r}")
+    prior_info = None if prior is None else jnp.linalg.inv(jnp.asarray(prior, dtype=float))
     return _trajectory_crlb(model, jnp.asarray(scenario.tau, dtype=float), jnp.asarray(scenario.F[-1], dtype=float),
-                            jnp.asarray(Q, dtype=float), jnp.asarray(static_from))
+                            jnp.asarray(Q, dtype=float), jnp.asarray(static_from), prior_info)
 
 
 @eqx.filter_jit
-def _trajectory_crlb(model, taus, F, Q, start):
-    """The bound from the steps t >= `start` of `taus` (the others masked out)."""
+def _trajectory_crlb(model, taus, F, Q, start, prior_info=None):
+    """The bound from the steps t >= `start` of `taus` (the others masked out), with a
+    prior's information if given."""
     infos = jax.vmap(lambda t: force_information(model, t, F, Q))(taus)
     use = jnp.arange(taus.shape[0]) >= start
     info = jnp.sum(jnp.where(use[:, None, None], infos, 0.0), axis=0)
+    if prior_info is not None:
+        info = info + prior_info
     return symmetrize(jnp.linalg.inv(info))
 
 

@@ -24,6 +24,7 @@ from ._stability import (
     conjugate_point_matrices as conjugate_point_matrices,
     determinants as determinants,
     is_stable as is_stable,
+    unstable_where as unstable_where,
 )
 from ._so3 import (
     cross as cross,

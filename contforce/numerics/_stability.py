@@ -104,3 +104,9 @@ def is_stable(M: Float[Array, "K k k"]) -> Array:
 def determinants(M: Float[Array, "K k k"]) -> Float[Array, " K"]:
     """det M at each sample."""
     return M[:, 0, 0] if M.shape[-1] == 1 else jnp.linalg.det(M)
+
+
+def unstable_where(result: RESULTS, M: Float[Array, "K k k"]) -> RESULTS:
+    """`result`, or `RESULTS.unstable` where it is successful but the matrices of
+    `conjugate_point_matrices` fail the test."""
+    return RESULTS.where((result == RESULTS.successful) & ~is_stable(M), RESULTS.unstable, result)

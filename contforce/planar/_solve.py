@@ -13,7 +13,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ..core import RESULTS
 from ..numerics import ShootingParams, ShootingProblem, Stability, call_with_throw, conjugate_point_matrices
-from ..numerics import determinants, is_stable
+from ..numerics import determinants, is_stable, unstable_where
 from ..numerics import mask_failed, shoot, shooting_result
 from ._rod import initial_guess, integrate_rod, rotation_arc_lengths, rotation_path
 from ._solver import ShootingSolver
@@ -126,7 +126,7 @@ def solve_rod(
         ok = ok & curve_ok
     result = shooting_result(shot.root_result, ok, shot.outputs, shot.value, shot.residual)
     if solver.stability is not None:
-        result = _unstable_where(result, _stability_matrices(robot, tau, F, moment, solver, shot.value))
+        result = unstable_where(result, _stability_matrices(robot, tau, F, moment, solver, shot.value))
     pose = mask_failed(result, shot.outputs)
     if throw:
         pose = result.error_if(pose, result != RESULTS.successful)
@@ -152,10 +152,6 @@ def _stability_matrices(robot, tau, F, moment, solver, u0):
     return conjugate_point_matrices(J_r[None], J_k[:, None, :])
 
 
-def _unstable_where(result, M):
-    return RESULTS.where((result == RESULTS.successful) & ~is_stable(M), RESULTS.unstable, result)
-
-
 @eqx.filter_jit
 def stability(robot: PlanarTendonRobot, tau: ArrayLike, F: ArrayLike, *, moment: ArrayLike = 0.0,
               u0: ArrayLike | None = None) -> Stability:
@@ -167,7 +163,7 @@ def stability(robot: PlanarTendonRobot, tau: ArrayLike, F: ArrayLike, *, moment:
     solver = robot.solver
     sol = solve_rod(robot, tau, F, moment=moment, u0=u0)
     M = _stability_matrices(without_solver(robot), tau, F, moment, solver, sol.u0)
-    result = sol.result if solver.stability is not None else _unstable_where(sol.result, M)
+    result = sol.result if solver.stability is not None else unstable_where(sol.result, M)
     return Stability(rotation_arc_lengths(robot, solver), determinants(M), is_stable(M), result)
 
 

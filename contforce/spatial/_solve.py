@@ -14,7 +14,7 @@ from jaxtyping import Array, Float, Int
 
 from ..core import RESULTS
 from ..numerics import ShootingParams, ShootingProblem, Stability, conjugate_point_matrices, determinants, hat
-from ..numerics import is_stable, mask_failed, shoot, shooting_result, vee
+from ..numerics import is_stable, mask_failed, shoot, shooting_result, unstable_where, vee
 from ._checks import check_loads
 from ._layout import Piece, layout
 from ._rod import Loads, initial_guess, integrate
@@ -145,11 +145,6 @@ def stability_matrices(robot, rod, tensions, loads: Loads, pieces, x, solver: Sp
     (J_r, dRs), (s, Rs) = jax.jacfwd(fields, has_aux=True)(z)
     J_k = jax.vmap(lambda R, dR: jax.vmap(lambda d: vee(R.T @ d), in_axes=2, out_axes=1)(dR))(Rs, dRs)
     return conjugate_point_matrices(J_r, J_k), s
-
-
-def unstable_where(result, M):
-    """`result`, or `RESULTS.unstable` where it is successful but the test fails."""
-    return RESULTS.where((result == RESULTS.successful) & ~is_stable(M), RESULTS.unstable, result)
 
 
 def pose_tangent(p, R, dp, dR):

@@ -70,7 +70,10 @@ def static_estimates(model, robot, data, Q, static: dict) -> list[dict]:
 
     import contforce as cf
 
-    P_F0 = (static["force_sigma_mN"] * 1e-3) ** 2  # per axis
+    P_F0 = (static["force_sigma_mN"] * 1e-3) ** 2  # per axis, correlated as the load says (a distributed load)
+    correlation = robot.load.correlation() if hasattr(getattr(robot, "load", None), "correlation") else None
+    if correlation is not None:
+        P_F0 = P_F0 * jnp.asarray(correlation)
     missing = np.isnan(data.outputs).any(axis=1)
     if missing.any():
         i = int(np.flatnonzero(missing)[0])

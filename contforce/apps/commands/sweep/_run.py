@@ -74,7 +74,9 @@ class Prepared:
     is simulated at the parameters' truth, each case's filter runs on the model its
     `parameters` key names, and the bound is the one with the parameters unknown under
     their prior, at their truth, over the whole scenario (`cf.calibration.force_crlb`
-    of its trajectory)."""
+    of its trajectory). A load whose strategy correlates its prior (a distributed
+    load, partly unobserved by any sensor) has the Bayesian bound with the filter's
+    prior `P_F0`."""
 
     def __init__(self, config: SweepConfig, *, bounds: bool = True):
         import jax.numpy as jnp
@@ -100,13 +102,17 @@ class Prepared:
             changes = np.nonzero(np.any(F[1:] != F[:-1], axis=1))[0]
             static_from = int(changes[-1] + 1) if changes.size else 0
             crlb = None
+            treatment = case.params.get("parameters", "nominal")
+            filt = build_filter(case.params, Q / average, models.nominal, case.Sigma_F)
             if bounds and models.uncertain is None:
-                bound = scenario_force_crlb(self.robot, scenario, jnp.asarray(Q / average), static_from)
+                # a load with a correlated prior (a distributed load) is partly unobserved: its bound keeps the prior
+                load = getattr(self.robot, "load", None)
+                correlated = hasattr(load, "correlation") and load.correlation() is not None
+                prior = getattr(filt, "P_F0", None) if correlated else None
+                bound = scenario_force_crlb(self.robot, scenario, jnp.asarray(Q / average), static_from, prior)
                 crlb = float(np.sqrt(np.trace(np.asarray(bound))))
             elif bounds:
                 crlb = _uncertain_bound(models, scenario, Q / average)
-            treatment = case.params.get("parameters", "nominal")
-            filt = build_filter(case.params, Q / average, models.nominal, case.Sigma_F)
             self.items.append(dict(
                 case=case, scenario=scenario, z_true=z_true, Q=Q, average=average,
                 filter=treated_filter(filt, case.params, models), model=models.for_treatment(treatment), crlb=crlb,
