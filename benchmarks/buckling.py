@@ -53,13 +53,13 @@ def main():
                  critical_load(lambda P: bool(planar.stability(tau0, jnp.array([-P, 0.0])).stable), 0.5 * euler,
                                2 * euler)))
     for name, robot, tensions in (
-        ("spatial default (Kirchhoff), tensions 0", cf.SpatialTendonRobot(), np.zeros(4)),
-        ("spatial default, four tendons at 1 N", cf.SpatialTendonRobot(), np.ones(4)),
-        ("spatial default, four tendons at 2.5 N", cf.SpatialTendonRobot(), 2.5 * np.ones(4)),
+        ("spatial default (Kirchhoff), tensions 0", cf.SpatialTendonRobot(), 0.0),
+        ("spatial default, four tendons at 1 N", cf.SpatialTendonRobot(), 1.0),
+        ("spatial default, four tendons at 2.5 N", cf.SpatialTendonRobot(), 2.5),
         ("spatial, extensible and shearable (kirchhoff = false), tensions 0",
-         cf.SpatialTendonRobot(kirchhoff=False), np.zeros(4)),
+         cf.SpatialTendonRobot(kirchhoff=False), 0.0),
     ):
-        t = jnp.asarray(tensions)
+        t = jnp.full(robot.num_actuators, tensions)
         rows.append((name, euler, critical_load(
             lambda P: bool(robot.stability(t, jnp.array([0.0, 0.0, -P])).stable), 0.5 * euler, 2 * euler)))
 
@@ -75,10 +75,11 @@ def main():
     report.line("| robot | without (ms) | with the check (ms) | ratio | unstable |")
     report.line("|---|---|---|---|---|")
     rng = np.random.default_rng(0)
-    for name, make, solver, high, n, d in (
-        ("planar", cf.PlanarTendonRobot, cf.ShootingSolver, 0.012, 2, 2),
-        ("spatial", cf.SpatialTendonRobot, cf.SpatialSolver, 2.0, 4, 3),
+    for name, make, solver, high in (
+        ("planar", cf.PlanarTendonRobot, cf.ShootingSolver, 0.012),
+        ("spatial", cf.SpatialTendonRobot, cf.SpatialSolver, 2.0),
     ):
+        n, d = make().num_actuators, make().load_dim
         T = jnp.asarray(rng.uniform(0.0, high, (256, n)))
         F = jnp.asarray(rng.normal(0.0, 0.03, (256, d)))
         times = []

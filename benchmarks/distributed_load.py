@@ -49,7 +49,8 @@ def main():
         robot = cf.SpatialTendonRobot(load="distributed", load_at=centres, load_width=L / 5, sensor="shape")
         truth = distributed_load(robot)
         tau, c_true = truth.tau[-1], truth.F[-1]
-        Q = jnp.asarray(np.diag([(sigma_mm * 1e-3) ** 2] * 30 + [0.125**2] * 4))
+        Q = jnp.asarray(np.diag([(sigma_mm * 1e-3) ** 2] * robot.output_space.dim
+                                + [0.125**2] * robot.num_actuators))
         z_true = cf.true_measurements(robot, cf.Scenario(jnp.tile(tau, (args.rows, 1)),
                                                          jnp.tile(c_true, (args.rows, 1))))[0]
         P0 = jnp.asarray(robot.load.prior(args.prior))

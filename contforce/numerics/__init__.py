@@ -25,6 +25,7 @@ from ._stability import (
     determinants as determinants,
     is_stable as is_stable,
     unstable_where as unstable_where,
+    without_gradient as without_gradient,
 )
 from ._so3 import (
     cross as cross,

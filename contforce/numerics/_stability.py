@@ -31,6 +31,7 @@ unstable from Euler's load $\pi^2 EI / 4L^2$ on.
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
@@ -62,6 +63,13 @@ class Stability(eqx.Module):
     determinants: Float[Array, " K"]
     stable: Bool[Array, ""]
     result: RESULTS
+
+
+def without_gradient(tree):
+    """`tree` with every array leaf under `jax.lax.stop_gradient` (other leaves as
+    they are): the test's inputs, so that a solve differentiated by the user never
+    differentiates its stability check."""
+    return jax.tree_util.tree_map(lambda v: jax.lax.stop_gradient(v) if eqx.is_array(v) else v, tree)
 
 
 def conjugate_point_matrices(J_residual: Float[Array, "r m"], J_kinematic: Float[Array, "K k m"]

@@ -13,7 +13,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ..core import RESULTS
 from ..numerics import ShootingParams, ShootingProblem, Stability, call_with_throw, conjugate_point_matrices
-from ..numerics import determinants, is_stable, unstable_where
+from ..numerics import determinants, is_stable, unstable_where, without_gradient
 from ..numerics import mask_failed, shoot, shooting_result
 from ._rod import initial_guess, integrate_rod, rotation_arc_lengths, rotation_path
 from ._solver import ShootingSolver
@@ -145,8 +145,7 @@ def solve_rod(
 def _stability_matrices(robot, tau, F, moment, solver, u0):
     """The conjugate-point test's matrices at `rotation_arc_lengths` for the
     equilibrium of base curvature `u0` (Jacobi fields in the base angle and curvature)."""
-    robot, tau, F, moment, u0 = jax.tree_util.tree_map(
-        lambda v: lax.stop_gradient(v) if eqx.is_array(v) else v, (robot, tau, F, moment, u0))
+    robot, tau, F, moment, u0 = without_gradient((robot, tau, F, moment, u0))
     z = jnp.stack([jnp.zeros_like(u0), u0])
     J_r, J_k = jax.jacfwd(lambda z_: rotation_path(z_, robot, tau, F, moment, solver))(z)
     return conjugate_point_matrices(J_r[None], J_k[:, None, :])
@@ -160,11 +159,11 @@ def stability(robot: PlanarTendonRobot, tau: ArrayLike, F: ArrayLike, *, moment:
     integration step, whatever the robot's `solver.stability`. A straight rod under a
     compressive tip force P has determinants cos k(L − s), k² = P/EI."""
     tau, F, moment = _check_inputs(robot, tau, F, moment)
-    solver = robot.solver
-    sol = solve_rod(robot, tau, F, moment=moment, u0=u0)
+    solver = eqx.tree_at(lambda s: s.stability, robot.solver, None, is_leaf=lambda x: x is None)
+    sol = solve_rod(robot, tau, F, moment=moment, u0=u0, solver=solver)  # the test once, below
     M = _stability_matrices(without_solver(robot), tau, F, moment, solver, sol.u0)
-    result = sol.result if solver.stability is not None else unstable_where(sol.result, M)
-    return Stability(rotation_arc_lengths(robot, solver), determinants(M), is_stable(M), result)
+    s = rotation_arc_lengths(robot, solver)
+    return Stability(s, determinants(M), is_stable(M), unstable_where(sol.result, M))
 
 
 def _shoot(u0, params: ShootingParams, config):

@@ -15,6 +15,7 @@ from jaxtyping import Array, Float, Int
 from ..core import RESULTS
 from ..numerics import ShootingParams, ShootingProblem, Stability, conjugate_point_matrices, determinants, hat
 from ..numerics import is_stable, mask_failed, shoot, shooting_result, unstable_where, vee
+from ..numerics import without_gradient
 from ._checks import check_loads
 from ._layout import Piece, layout
 from ._rod import Loads, initial_guess, integrate
@@ -126,15 +127,11 @@ def solve(robot: SpatialTendonRobot, tensions, loads: Loads, pieces, *, guess=No
     )
 
 
-def _no_gradient(tree):
-    return jax.tree_util.tree_map(lambda v: jax.lax.stop_gradient(v) if eqx.is_array(v) else v, tree)
-
-
 def stability_matrices(robot, rod, tensions, loads: Loads, pieces, x, solver: SpatialSolver, kink: bool):
     """The conjugate-point test's matrices and their arc lengths for the equilibrium of
     base wrench `x`: Jacobi fields in the base orientation's tangent δθ and the base
     wrench, the orientation's tangent vee(Rᵀ δR) at the base and after every step."""
-    robot, rod, tensions, loads, x = _no_gradient((robot, rod, tensions, loads, x))
+    robot, rod, tensions, loads, x = without_gradient((robot, rod, tensions, loads, x))
 
     def fields(z):
         R0 = jnp.eye(3, dtype=z.dtype) + hat(z[:3])  # first order at z = 0: δR = δθ^
@@ -195,11 +192,11 @@ def solve_checked(robot, tensions, force, moment, point_forces, guess, sample_at
 @eqx.filter_jit
 def stability_checked(robot, tensions, force, moment, point_forces, guess, density=None) -> Stability:
     tensions, loads, pieces, guess = _inputs(robot, tensions, force, moment, point_forces, guess, (), density)
-    sol = solve(robot, tensions, loads, pieces, guess=guess)
+    unchecked = eqx.tree_at(lambda r: r.solver.stability, robot, None, is_leaf=lambda x: x is None)
+    sol = solve(unchecked, tensions, loads, pieces, guess=guess)  # the test once, below
     M, s = stability_matrices(robot.without_solver(), robot.rod_data(), tensions, loads, pieces, sol.base_wrench,
                               robot.solver, robot.kink_forces)
-    result = sol.result if robot.solver.stability is not None else unstable_where(sol.result, M)
-    return Stability(s, determinants(M), is_stable(M), result)
+    return Stability(s, determinants(M), is_stable(M), unstable_where(sol.result, M))
 
 
 @eqx.filter_jit

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .._config import ConfigError, check_type, reject_unknown, table
+from ..filters._entry import load_correlation
 
 STATIC_KEYS = {
     "force_sigma_mN": (float, 200.0, "prior σ of each load component (mN)"),
@@ -71,7 +72,7 @@ def static_estimates(model, robot, data, Q, static: dict) -> list[dict]:
     import contforce as cf
 
     P_F0 = (static["force_sigma_mN"] * 1e-3) ** 2  # per axis, correlated as the load says (a distributed load)
-    correlation = robot.load.correlation() if hasattr(getattr(robot, "load", None), "correlation") else None
+    correlation = load_correlation(robot)
     if correlation is not None:
         P_F0 = P_F0 * jnp.asarray(correlation)
     missing = np.isnan(data.outputs).any(axis=1)

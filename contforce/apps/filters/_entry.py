@@ -34,13 +34,20 @@ def sigma_mN(variance) -> float:
     return float(f"{math.sqrt(float(variance)) / MN:.12g}")
 
 
+def load_correlation(model):
+    """The correlation of `model`'s load components in its default prior (a
+    distributed load's smoothness along the backbone), or None: independent (every
+    other load, a model without a load strategy)."""
+    load = getattr(model, "load", None)
+    return load.correlation() if hasattr(load, "correlation") else None
+
+
 def prior(params, d, model=None):
     """The load prior P_F0: `prior_force_sigma_mN` per component, correlated as the
     model's load strategy says (a distributed load's smoothness), else independent."""
     import jax.numpy as jnp
 
-    load = getattr(model, "load", None)
-    correlation = load.correlation() if hasattr(load, "correlation") else None
+    correlation = load_correlation(model)
     base = jnp.eye(d) if correlation is None or correlation.shape != (d, d) else jnp.asarray(correlation)
     return base * (params["prior_force_sigma_mN"] * MN) ** 2
 

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ... import ConfigError, atomic_write, build_filter, sensor_covariance, treated_filter, uncertain_models
+from ...filters._entry import load_correlation
 from ._config import SweepConfig, build_robot, case_scenario
 from ._progress import Heartbeat, ProgressLines
 from ._store import STORE, SweepStore
@@ -106,9 +107,7 @@ class Prepared:
             filt = build_filter(case.params, Q / average, models.nominal, case.Sigma_F)
             if bounds and models.uncertain is None:
                 # a load with a correlated prior (a distributed load) is partly unobserved: its bound keeps the prior
-                load = getattr(self.robot, "load", None)
-                correlated = hasattr(load, "correlation") and load.correlation() is not None
-                prior = getattr(filt, "P_F0", None) if correlated else None
+                prior = getattr(filt, "P_F0", None) if load_correlation(self.robot) is not None else None
                 bound = scenario_force_crlb(self.robot, scenario, jnp.asarray(Q / average), static_from, prior)
                 crlb = float(np.sqrt(np.trace(np.asarray(bound))))
             elif bounds:
